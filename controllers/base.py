@@ -1,0 +1,130 @@
+"""The controller contract, the shared types and the registry.
+
+A controller is a class with a ``name``, registered with :func:`register` (in-tree) or
+through the ``aobench.controllers`` entry-point group (out of tree). The runner calls::
+
+    reset(calibration, rng, settings) once, then per frame
+    act(observation) -> command           # absolute DM command (B, n_act), m
+    observe(transition)                   # the frame's outcome, for online learning
+    end_episode(episode) -> dict          # every ``protocol.episode_frames`` frames
+
+Controllers see slopes, their own commands and the calibration; only a class with
+``privileged = True`` gets the plant's oracle in its observations.
+"""
+
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from typing import Any, ClassVar
+
+import torch
+
+from suite.calibration import Calibration
+from suite.errors import ConfigError, UnknownNameError
+
+__all__ = ["Observation", "Transition", "Controller", "register", "registry", "get_controller",
+           "controller_settings"]
+
+
+@dataclass
+class Observation:
+    """slopes (B, n_slopes) px of frame ``frame``; ``oracle`` only for privileged controllers."""
+
+    frame: int
+    slopes: torch.Tensor
+    oracle: Any = None
+
+
+@dataclass
+class Transition:
+    """What a controller did at ``frame`` and what the loop measured next.
+
+    command (B, n_act) m is the action of ``frame``; next_slopes (B, n_slopes) px are
+    the slopes of frame + 1.
+    """
+
+    frame: int
+    slopes: torch.Tensor
+    command: torch.Tensor
+    next_slopes: torch.Tensor
+
+
+class Controller:
+    """Base class: override ``act``; the rest has sensible no-op defaults.
+
+    Class attributes: ``name`` (registry key), ``privileged`` (reads the oracle),
+    ``zero_delay`` (its command is applied in the same frame; privileged only),
+    ``learns`` (gets the learning episodes), ``tunable`` (a setting that 0 means "tuned"),
+    ``defaults`` (settings and their default values; scenarios override them under
+    ``[controllers.<name>]``). A list-valued ``tunable`` setting gives one value per loop
+    of a batch.
+    """
+
+    name: ClassVar[str] = ""
+    privileged: ClassVar[bool] = False
+    zero_delay: ClassVar[bool] = False
+    learns: ClassVar[bool] = False  # gets ``protocol.episodes`` episodes before evaluation
+    tunable: ClassVar[str | None] = None  # setting grid-searched by ``aobench tune`` when 0
+    defaults: ClassVar[dict] = {}
+
+    def reset(self, calibration: Calibration, rng: torch.Generator, settings: dict,
+              device="cpu", dtype=torch.float32, batch: int = 1) -> None:
+        self.calibration, self.rng, self.settings = calibration, rng, settings
+        self.device, self.dtype, self.batch = torch.device(device), dtype, batch
+
+    def act(self, obs: Observation) -> torch.Tensor:
+        raise NotImplementedError(f"{type(self).__name__} must implement act()")
+
+    def observe(self, transition: Transition) -> None:
+        pass
+
+    def end_episode(self, episode: int) -> dict[str, float]:
+        return {}
+
+    def info(self) -> dict:
+        """Extra fields for the run's JSON (e.g. the gain used)."""
+        return {}
+
+
+_REGISTRY: dict[str, type[Controller]] = {}
+_SOURCES: dict[str, str] = {}
+
+
+def register(cls: type[Controller]) -> type[Controller]:
+    """Class decorator adding ``cls`` to the registry under ``cls.name``."""
+    if not cls.name:
+        raise TypeError(f"{cls.__name__} needs a non-empty class attribute 'name'")
+    if cls.name in _REGISTRY and _REGISTRY[cls.name] is not cls:
+        raise TypeError(f"controller name {cls.name!r} is already registered by {_REGISTRY[cls.name].__module__}")
+    _REGISTRY[cls.name] = cls
+    _SOURCES[cls.name] = cls.__module__
+    return cls
+
+
+def registry() -> dict[str, type[Controller]]:
+    """All controllers: the in-tree ones and those of installed plugins."""
+    import controllers  # noqa: F401  (imports the in-tree modules)
+
+    for ep in entry_points(group="aobench.controllers"):
+        if ep.name not in _REGISTRY:
+            register(ep.load())
+            _SOURCES[ep.name] = f"plugin {ep.value}"
+    return dict(_REGISTRY)
+
+
+def get_controller(name: str) -> type[Controller]:
+    reg = registry()
+    if name not in reg:
+        raise UnknownNameError("controller", name, reg)
+    return reg[name]
+
+
+def controller_settings(cls: type[Controller], scenario_settings: dict, overrides: dict) -> dict:
+    """Defaults < scenario ``[controllers.<name>]`` < explicit overrides; unknown keys rejected."""
+    out = dict(cls.defaults)
+    for where, src in (("controllers." + cls.name, scenario_settings), ("--set", overrides)):
+        for k, v in src.items():
+            if k not in cls.defaults:
+                raise ConfigError(f"{where}: unknown setting {k!r} for controller {cls.name!r}; "
+                                  f"valid: {', '.join(sorted(cls.defaults)) or 'none'}")
+            out[k] = v
+    return out

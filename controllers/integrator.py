@@ -1,0 +1,31 @@
+"""Classical integrator: v_t = v_{t−1} − g·C·w_t (the minus: C estimates the command
+that reproduces the residual, which the DM must cancel; docs/CONVENTIONS.md)."""
+
+import torch
+
+from .base import Controller, Observation, register
+
+__all__ = ["Integrator"]
+
+
+@register
+class Integrator(Controller):
+    name = "integrator"
+    tunable = "gain"
+    #: gain 0 means "use the gain tuned for this scenario and profile" (``aobench tune``).
+    defaults = {"gain": 0.0}
+
+    def reset(self, calibration, rng, settings, device="cpu", dtype=torch.float32, batch=1):
+        super().reset(calibration, rng, settings, device, dtype, batch)
+        self.C = calibration.tensor("reconstructor", device, dtype)
+        gain = torch.as_tensor(settings["gain"], device=device, dtype=dtype)
+        self.gain = gain.reshape(-1, 1) if gain.ndim else gain  # a (B,) gain tunes B loops at once
+        self.command = torch.zeros(batch, calibration.n_actuators, device=device, dtype=dtype)
+
+    def act(self, obs: Observation) -> torch.Tensor:
+        self.command = self.command - self.gain * (obs.slopes @ self.C.T)
+        return self.command
+
+    def info(self):
+        g = self.gain
+        return {"gain": round(float(g), 4) if g.numel() == 1 else [round(float(x), 4) for x in g.flatten()]}

@@ -1,0 +1,59 @@
+"""The main job: every registered controller on one scenario, a Strehl table and a figure."""
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from controllers.base import registry  # noqa: E402
+from scenarios import load_scenario  # noqa: E402
+from .metrics import strehl_per_frame  # noqa: E402
+from .runner import run  # noqa: E402
+
+__all__ = ["demo", "format_table"]
+
+COLUMNS = ("controller", "strehl_h", "residual_rms_nm", "latency_ms_p50", "latency_ms_p99", "stable")
+
+
+def format_table(rows: list[dict]) -> str:
+    head = f"{'controller':14s} {'Strehl H':>9s} {'rms nm':>8s} {'p50 ms':>8s} {'p99 ms':>8s}  stable"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['controller']:14s} {r['strehl_h']:9.4f} {r['residual_rms_nm']:8.1f} "
+                     f"{r['latency_ms_p50']:8.3f} {r['latency_ms_p99']:8.3f}  {r['stable']}")
+    return "\n".join(lines)
+
+
+def demo(scenario: str, profile: str, out: str, seed: int = 0, device: str = "cpu") -> list[dict]:
+    s = load_scenario(scenario, profile)
+    out_dir = Path(out) / f"{scenario}-{profile}"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = {name: run(s, name, seed=seed, device=device) for name in sorted(registry())}
+    rows = [r.summary for r in results.values()]
+    table = format_table(rows)
+    print(f"{s.name} ({s.description}), profile {profile}, seed {seed}\n{table}")
+    (out_dir / "summary.json").write_text(json.dumps(rows, indent=1))
+    (out_dir / "table.txt").write_text(table + "\n")
+
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": [1, 2]})
+    names = list(results)
+    ax0.bar(names, [results[n].summary["strehl_h"] for n in names], color="tab:blue")
+    ax0.set_ylabel("H-band Strehl (Maréchal)")
+    ax0.set_ylim(0, 1)
+    ax0.set_title(f"{s.name}, {profile} profile")
+    for n, r in results.items():
+        start = r.summary["learning_frames"]
+        t = np.arange(r.residual_rms_m.shape[1] - start) / s.plant.frame_rate_hz
+        ax1.plot(t, strehl_per_frame(r.residual_rms_m[0, start:], s.plant.science_wavelength_m), lw=0.8, label=n)
+    ax1.set_xlabel("time since evaluation start (s)")
+    ax1.set_ylabel("per-frame H-band Strehl")
+    ax1.legend()
+    fig.tight_layout()
+    fig.savefig(out_dir / "strehl.png", dpi=120)
+    plt.close(fig)
+    print(f"wrote {out_dir / 'table.txt'}, {out_dir / 'summary.json'}, {out_dir / 'strehl.png'}")
+    return rows

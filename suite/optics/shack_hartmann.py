@@ -1,0 +1,104 @@
+"""Diffractive Shack-Hartmann: lenslet optics (light → detector) and centroid estimator.
+
+Optics: each valid lenslet's field A·exp(2πi·OPD/λ) on ``s × s`` pupil pixels is
+zero-padded to 2s and Fourier transformed, which makes detector pixels λ/(2d):
+Nyquist, diffraction FWHM ≈ 2 px. A half-pixel phase ramp centres the flat-wavefront
+spot on the corner of the four central pixels. The central ``n_pix × n_pix`` pixels
+are kept (light outside is lost, as on a real detector with field stops).
+
+Estimator: thresholded centre of gravity; slopes in detector pixels, x then y,
+shape (B, 2·n_valid), relative to the flat-wavefront reference.
+"""
+
+import math
+
+import numpy as np
+import torch
+
+from .detector import add_detector_noise
+
+__all__ = ["LensletArray", "ShackHartmann", "centroid"]
+
+
+class LensletArray:
+    """Lenslet optics of the valid subapertures; images (B, n_valid, n_pix, n_pix) photons."""
+
+    def __init__(self, pupil, wavelength: float, n_pix: int, device="cpu", dtype=torch.float32):
+        s, ns = pupil.samples, pupil.n_subap
+        if n_pix > 2 * s:
+            raise ValueError(f"n_pix={n_pix} exceeds the 2·samples={2 * s} pixels of a Nyquist lenslet image")
+        self.s, self.ns, self.n_pix, self.wavelength = s, ns, n_pix, wavelength
+        self.valid_index = torch.as_tensor(np.flatnonzero(pupil.valid.ravel()), device=device)
+        amp = pupil.mask.reshape(ns, s, ns, s).transpose(0, 2, 1, 3).reshape(ns * ns, s, s)
+        amp = amp[pupil.valid.ravel()].astype(np.float64)
+        p = np.arange(s)
+        ramp = np.exp(-1j * math.pi * (p[:, None] + p[None, :]) / (2 * s))  # spot → pixel corner
+        cdtype = torch.complex64 if dtype == torch.float32 else torch.complex128
+        self.field0 = torch.as_tensor(amp * ramp, device=device, dtype=cdtype)
+        self.amplitude = torch.as_tensor(amp, device=device, dtype=dtype)
+        #: lit fraction of each valid lenslet on the sampled pupil, (n_valid,)
+        self.lit_fraction = torch.as_tensor(amp.mean(axis=(1, 2)), device=device, dtype=dtype)
+        lo = s - n_pix // 2
+        self._crop = slice(lo, lo + n_pix)
+        self._norm = 1.0 / (4 * s * s * s * s)  # Σ|F|² = (2s)²·Σ|f|²; per full-lenslet photon
+
+    def subaperture_opd(self, opd: torch.Tensor) -> torch.Tensor:
+        """(B, n, n) → (B, n_valid, s, s)."""
+        b, s, ns = opd.shape[0], self.s, self.ns
+        blocks = opd.reshape(b, ns, s, ns, s).permute(0, 1, 3, 2, 4).reshape(b, ns * ns, s, s)
+        return blocks[:, self.valid_index]
+
+    def images(self, opd: torch.Tensor, photons: float) -> torch.Tensor:
+        """Noise-free mean photon images (B, n_valid, n_pix, n_pix) for ``photons`` per full lenslet."""
+        k = 2 * math.pi / self.wavelength
+        field = self.field0 * torch.exp(1j * k * self.subaperture_opd(opd).to(self.field0.dtype))
+        spec = torch.fft.fft2(field, s=(2 * self.s, 2 * self.s))
+        img = torch.fft.fftshift(spec.real ** 2 + spec.imag ** 2, dim=(-2, -1))
+        return img[..., self._crop, self._crop] * (photons * self._norm)
+
+
+def centroid(images: torch.Tensor, threshold: float = 0.0) -> torch.Tensor:
+    """Thresholded centre of gravity, (B, n_valid, P, P) → (B, 2·n_valid) pixels (x, then y).
+
+    Pixels are reduced by ``threshold`` (photo-electrons) and clipped at zero, so noise
+    below it does not pull the centroid to the centre; an empty lenslet gives 0.
+    """
+    p = images.shape[-1]
+    img = torch.clamp(images - threshold, min=0.0) if threshold > 0 else images
+    c = torch.arange(p, device=images.device, dtype=images.dtype) - (p - 1) / 2
+    total = img.sum(dim=(-2, -1))
+    safe = torch.where(total > 0, total, torch.ones_like(total))
+    cx = (img.sum(dim=-2) * c).sum(-1) / safe
+    cy = (img.sum(dim=-1) * c).sum(-1) / safe
+    return torch.cat([cx, cy], dim=-1)
+
+
+class ShackHartmann:
+    """Lenslets + detector + estimator: ``measure(opd)`` → slopes (B, 2·n_valid) pixels.
+
+    photons : per frame per fully lit lenslet. threshold : CoG threshold (e−), applied to
+    noisy frames only; noise-free measurements (calibration, oracle) use a plain CoG.
+    """
+
+    def __init__(self, pupil, wavelength: float, n_pix: int, photons: float = 1e6,
+                 read_noise: float = 0.0, threshold: float = 0.0, photon_noise: bool = True,
+                 generator: torch.Generator | None = None, device="cpu", dtype=torch.float32):
+        self.lenslets = LensletArray(pupil, wavelength, n_pix, device, dtype)
+        self.photons, self.read_noise, self.threshold = photons, read_noise, threshold
+        self.photon_noise, self.generator = photon_noise, generator
+        self.n_valid = int(pupil.n_valid)
+        flat = torch.zeros(1, pupil.n, pupil.n, device=device, dtype=dtype)
+        self.reference = torch.zeros(2 * self.n_valid, device=device, dtype=dtype)
+        self.reference = self.measure(flat, noise=False)[0]
+
+    @property
+    def n_slopes(self) -> int:
+        return 2 * self.n_valid
+
+    def measure(self, opd: torch.Tensor, noise: bool = True) -> torch.Tensor:
+        """Slopes (B, 2·n_valid) in pixels of the residual OPD (B, n, n) in m."""
+        img = self.lenslets.images(opd, self.photons)
+        if noise and (self.photon_noise or self.read_noise > 0):
+            img = add_detector_noise(img, self.read_noise, self.generator, self.photon_noise)
+            return centroid(img, self.threshold) - self.reference
+        return centroid(img) - self.reference

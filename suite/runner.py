@@ -1,0 +1,130 @@
+"""The one loop that couples a controller to the plant."""
+
+from dataclasses import dataclass, field
+import time
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from controllers.base import Observation, Transition, controller_settings, get_controller
+from .calibration import calibrate
+from .config import Scenario
+from .errors import AobenchError
+from .metrics import find_instability, latency_summary, marechal_strehl
+from .plant import Plant
+
+__all__ = ["RunResult", "run", "resolve_device"]
+
+
+def resolve_device(device: str) -> torch.device:
+    if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
+        raise AobenchError(f"unknown device {device!r}; valid choices: cpu, cuda")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise AobenchError("--device cuda: no CUDA device is available on this machine")
+    return torch.device(device)
+
+
+@dataclass
+class RunResult:
+    """Summary (JSON-ready) plus per-frame arrays (B, T) of the whole run."""
+
+    summary: dict
+    residual_rms_m: np.ndarray
+    open_loop_rms_m: np.ndarray
+    latency_s: np.ndarray
+    episodes: list = field(default_factory=list)
+    commands: np.ndarray | None = None  # (T, B, n_record) of recorded actuators
+
+
+def _sync(device):
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def run(scenario: Scenario, controller: str, seed: int | None = None, frames: int | None = None,
+        settings: dict | None = None, device: str = "cpu", batch: int = 1,
+        shared_turbulence: bool = False, progress: bool = True, record_actuators=()) -> RunResult:
+    """Run ``controller`` on ``scenario``; frames = learning episodes + transient + evaluation.
+
+    Parameters
+    ----------
+    seed : overrides ``protocol.seed``. frames : overrides ``protocol.frames`` (evaluation).
+    settings : controller settings overriding the scenario's ``[controllers.<name>]``.
+    batch : independent loops stepped together (a list-valued setting gives one per loop).
+    record_actuators : indices of actuators whose commands are kept every frame.
+    """
+    dev = resolve_device(device)
+    proto = scenario.protocol
+    seed = proto.seed if seed is None else int(seed)
+    frames = proto.frames if frames is None else int(frames)
+    if frames <= 0:
+        raise AobenchError(f"--frames must be > 0, got {frames}")
+    cls = get_controller(controller)
+    cfg = controller_settings(cls, scenario.controllers.get(controller, {}), settings or {})
+    if cls.tunable and cfg[cls.tunable] == 0:
+        from .tuning import tuned_value
+        cfg[cls.tunable] = tuned_value(scenario, controller, device=device)["best"]
+    calib = calibrate(scenario)
+    plant = Plant(scenario.plant, batch=batch, seed=seed, device=dev, shared_turbulence=shared_turbulence)
+    ctrl = cls()
+    rng = torch.Generator(device=dev)
+    rng.manual_seed(seed + 1_000_003)
+    ctrl.reset(calib, rng, cfg, device=dev, dtype=plant.dtype, batch=batch)
+
+    learn = proto.episodes * proto.episode_frames if cls.learns else 0
+    start_eval = learn + proto.transient_frames
+    total = start_eval + frames
+    res = np.empty((batch, total))
+    ol = np.empty((batch, total))
+    lat = np.empty(total)
+    rec = np.empty((total, batch, len(record_actuators))) if len(record_actuators) else None
+    episodes, prev = [], None
+    bar = tqdm(range(total), desc=f"{scenario.name}/{controller}", unit="frame", delay=2.0,
+               disable=None if progress else True, leave=False)
+    for t in bar:
+        w = plant.measure()
+        if prev is not None:
+            ctrl.observe(Transition(t - 1, prev[0], prev[1], w))
+        obs = Observation(t, w, plant.oracle if cls.privileged else None)
+        _sync(dev)
+        t0 = time.perf_counter()
+        v = ctrl.act(obs)
+        _sync(dev)
+        lat[t] = time.perf_counter() - t0
+        (plant.apply_now if cls.zero_delay else plant.apply)(v)
+        res[:, t] = plant.rms(plant.residual_opd()).cpu().numpy()
+        ol[:, t] = plant.rms(plant.turbulence_opd()).cpu().numpy()
+        if rec is not None:
+            rec[t] = plant.dm_command[:, list(record_actuators)].cpu().numpy()
+        prev = (w, v)
+        if (t + 1) % proto.episode_frames == 0:
+            ep = (t + 1) // proto.episode_frames - 1
+            stats = ctrl.end_episode(ep)
+            seg = res[:, t + 1 - proto.episode_frames: t + 1]
+            episodes.append({"episode": ep, "frames_end": t + 1,
+                             "strehl_h": marechal_strehl(seg, scenario.plant.science_wavelength_m).tolist(),
+                             **stats})
+        plant.step()
+    bar.close()
+
+    unstable = find_instability(res, ol, proto.unstable_factor, proto.unstable_window,
+                                start=max(proto.unstable_window, start_eval))
+    strehl = marechal_strehl(res[:, start_eval:], scenario.plant.science_wavelength_m)
+    rms_nm = np.sqrt(np.mean(res[:, start_eval:] ** 2, axis=1)) * 1e9
+    one = (lambda a: a[0]) if batch == 1 else (lambda a: list(a))
+    summary = {
+        "scenario": scenario.name, "profile": scenario.profile, "controller": controller,
+        "seed": seed, "frames": frames, "transient_frames": proto.transient_frames,
+        "learning_frames": learn, "device": str(dev), "batch": batch,
+        "strehl_h": one([round(float(s), 5) for s in strehl]),
+        "residual_rms_nm": one([round(float(r), 3) for r in rms_nm]),
+        "open_loop_rms_nm": round(float(np.sqrt(np.mean(ol[:, start_eval:] ** 2)) * 1e9), 3),
+        **latency_summary(lat[start_eval:].tolist()),
+        "stable": one([bool(u < 0) for u in unstable]),
+        "unstable_frame": one([int(u) if u >= 0 else None for u in unstable]),
+        "settings": {k: (v if not isinstance(v, np.ndarray) else v.tolist()) for k, v in cfg.items()},
+        **ctrl.info(),
+        "n_actuators": calib.n_actuators, "n_modes": calib.n_modes,
+    }
+    return RunResult(summary, res, ol, lat, episodes, rec)

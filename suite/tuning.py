@@ -1,0 +1,60 @@
+"""Grid search of a controller's ``tunable`` setting on H-band Strehl, cached per scenario."""
+
+import hashlib
+import json
+import os
+import tempfile
+
+from .calibration import cache_dir
+from .config import to_dict
+from .errors import AobenchError
+
+__all__ = ["tune", "tuned_value", "tuning_key"]
+
+TUNING_VERSION = 1
+
+
+def tuning_key(scenario, controller: str) -> str:
+    payload = {"v": TUNING_VERSION, "scenario": to_dict(scenario), "controller": controller}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def tune(scenario, controller: str, device: str = "cpu", progress: bool = True) -> dict:
+    """Run every value of ``protocol.tune_gains`` as one batch on the same turbulence.
+
+    Returns {"setting", "grid", "strehl_h", "stable", "best"}; unstable values are
+    skipped (misregistration narrows the stable range). Raises if none is stable.
+    """
+    from controllers.base import get_controller
+    from .runner import run
+
+    cls = get_controller(controller)
+    if not cls.tunable:
+        raise AobenchError(f"controller {controller!r} has no tunable setting")
+    grid = list(scenario.protocol.tune_gains)
+    result = run(scenario, controller, frames=scenario.protocol.tune_frames,
+                 settings={cls.tunable: grid}, device=device, batch=len(grid),
+                 shared_turbulence=True, progress=progress)
+    s = result.summary
+    strehl = s["strehl_h"] if len(grid) > 1 else [s["strehl_h"]]
+    stable = s["stable"] if len(grid) > 1 else [s["stable"]]
+    ok = [i for i in range(len(grid)) if stable[i]]
+    if not ok:
+        raise AobenchError(f"tune {scenario.name}/{controller}: every {cls.tunable} in {grid} is unstable")
+    best = max(ok, key=lambda i: strehl[i])
+    return {"setting": cls.tunable, "grid": grid, "strehl_h": strehl, "stable": stable,
+            "best": grid[best], "best_strehl_h": strehl[best], "frames": scenario.protocol.tune_frames}
+
+
+def tuned_value(scenario, controller: str, device: str = "cpu", progress: bool = True) -> dict:
+    """The cached :func:`tune` result for (scenario, profile, controller), computed once."""
+    path = cache_dir() / "tuning" / f"{scenario.name}-{scenario.profile}-{controller}-{tuning_key(scenario, controller)}.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    result = tune(scenario, controller, device=device, progress=progress)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".json")
+    with os.fdopen(fd, "w") as f:
+        json.dump(result, f, indent=1)
+    os.replace(tmp, path)
+    return result
