@@ -85,7 +85,8 @@ def test_slopes_are_linear_in_an_injected_tilt(wfs_setup):
         slopes = wfs.measure(_tilt(pupil, shift_px), noise=False)[0]
         sx, sy = slopes[: wfs.n_valid], slopes[wfs.n_valid:]
         gains.append(sx.median().item() / shift_px)
-        assert sy.abs().max().item() < 0.01 * shift_px  # partial lenslets couple x into y slightly
+        assert sy.abs().median().item() < 1e-3 * shift_px
+        assert sy.abs().max().item() < 0.05 * shift_px  # partial lenslets couple x into y slightly
     assert max(gains) / min(gains) < 1.03
     # a 10-px field cuts the spot's wings, so the CoG sees ~85 % of the geometric tilt
     assert 0.80 < gains[0] < 0.90
