@@ -125,7 +125,7 @@ class PlantConfig:
 
 @dataclass(frozen=True)
 class CalibrationConfig:
-    max_condition: float = 30.0  # keep the most KL modes with cond(D·B) ≤ this
+    max_condition: float = 25.0  # keep the most KL modes with cond(D·B) ≤ this (docs/CONVENTIONS.md)
     n_modes: int = 0  # > 0 overrides max_condition
     push_m: float = 10e-9  # push–pull amplitude (m OPD)
 
@@ -142,7 +142,7 @@ class ProtocolConfig:
     seed: int = 0
     episode_frames: int = 400  # learning controllers train per episode
     episodes: int = 20  # learning budget in episodes (before evaluation)
-    tune_gains: tuple[float, ...] = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+    tune_gains: tuple[float, ...] = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
     tune_frames: int = 2000
     unstable_factor: float = 0.5  # unstable if window-mean residual > factor × open-loop rms
     unstable_window: int = 50

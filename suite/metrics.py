@@ -23,7 +23,8 @@ def find_instability(residual_rms: np.ndarray, open_loop_rms: np.ndarray, factor
     """Last frame of the first unstable window starting at ≥ ``start``, −1 if none; (B,).
 
     A loop is unstable when its residual rms, averaged over ``window`` frames, exceeds
-    ``factor`` × the open-loop rms over the same frames. The SH saturates a diverging
+    ``factor`` × the run's rms open-loop turbulence (a stable reference: the open-loop rms
+    of a small pupil swings by ×2 within a run). The SH saturates a diverging
     loop at a few hundred nm instead of letting it blow up, so a NaN test is not enough;
     non-finite residuals count as unstable too. Arrays are (B, T).
     """
@@ -36,8 +37,7 @@ def find_instability(residual_rms: np.ndarray, open_loop_rms: np.ndarray, factor
     kernel = np.ones(window) / window
     for i in range(b):
         rm = np.convolve(r[i], kernel, mode="valid")
-        om = np.convolve(o[i], kernel, mode="valid")
-        bad = np.flatnonzero(~(rm <= factor * om))
+        bad = np.flatnonzero(~(rm <= factor * np.sqrt(np.mean(o[i] ** 2))))
         bad = bad[bad >= start]  # windows that begin after the transient
         if bad.size:
             out[i] = int(bad[0] + window - 1)

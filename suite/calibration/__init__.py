@@ -23,7 +23,7 @@ from .reconstructor import choose_modes, projector, reconstructor
 
 __all__ = ["Calibration", "calibrate", "cache_dir", "calibration_key"]
 
-CALIBRATION_VERSION = 1
+CALIBRATION_VERSION = 2
 
 
 def cache_dir() -> Path:

@@ -1,7 +1,8 @@
 """Karhunen–Loève basis of the DM by double diagonalisation (Gendron & Léna 1994).
 
 1. Geometric covariance of the piston-removed influence functions over the pupil,
-   G = M_prᵀ M_pr / n_pix, diagonalised: Q = U Λ^(−1/2) gives pupil-orthonormal modes.
+   G = M_prᵀ M_pr / n_pix, restricted to commands Z whose surface has zero pupil mean and
+   diagonalised: Q = Z U Λ^(−1/2) gives pupil-orthonormal, piston-free modes.
 2. Von Kármán covariance of the coefficients in that basis, Qᵀ X Q with
    X_ij = ⟨M_pr,i , Cφ M_pr,j⟩ / n_pix², diagonalised and sorted by decreasing variance.
 Cφ M is a convolution with the covariance function, done by FFT, so the (n_pix²)
@@ -9,6 +10,7 @@ phase covariance matrix is never formed.
 """
 
 import numpy as np
+from scipy.linalg import null_space
 
 from ..optics.vonkarman import phase_covariance
 
@@ -44,7 +46,9 @@ def kl_basis(functions: np.ndarray, mask: np.ndarray, kernel: np.ndarray, chunk:
     Returns
     -------
     B (n_act, n_modes) float64: voltages of each mode, pupil rms 1 m per unit coefficient,
-    piston-free, sorted by decreasing turbulence variance; and those variances (n_modes,).
+    sorted by decreasing turbulence variance; and those variances (n_modes,). The modes
+    live in the commands whose surface has zero mean over the pupil, so none carries
+    piston (piston is invisible to the WFS and would only cost stroke).
     """
     n_act, n, _ = functions.shape
     w = mask.astype(np.float64)
@@ -52,10 +56,11 @@ def kl_basis(functions: np.ndarray, mask: np.ndarray, kernel: np.ndarray, chunk:
     mean = (functions * w).sum(axis=(1, 2)) / n_pix
     f_pr = (functions - mean[:, None, None]) * w  # piston removed, zero outside the pupil
     flat = f_pr.reshape(n_act, -1)
-    g = flat @ flat.T / n_pix
+    z = null_space(mean[None, :])  # (n_act, n_act − 1): commands with zero surface mean
+    g = z.T @ (flat @ flat.T / n_pix) @ z
     lam, u = np.linalg.eigh(g)
-    keep = lam > rel_cutoff * lam.max()  # drops the DM's piston-like null space
-    q = u[:, keep] / np.sqrt(lam[keep])
+    keep = lam > rel_cutoff * lam.max()
+    q = z @ u[:, keep] / np.sqrt(lam[keep])
     k_hat = np.fft.rfft2(kernel)
     x = np.empty((n_act, n_act))
     for s in range(0, n_act, chunk):
