@@ -51,7 +51,8 @@ class LensletArray:
     def images(self, opd: torch.Tensor, photons: float) -> torch.Tensor:
         """Noise-free mean photon images (B, n_valid, n_pix, n_pix) for ``photons`` per full lenslet."""
         k = 2 * math.pi / self.wavelength
-        field = self.field0 * torch.exp(1j * k * self.subaperture_opd(opd).to(self.field0.dtype))
+        phase = k * self.subaperture_opd(opd)
+        field = self.field0 * torch.polar(torch.ones_like(phase), phase)
         spec = torch.fft.fft2(field, s=(2 * self.s, 2 * self.s))
         img = torch.fft.fftshift(spec.real ** 2 + spec.imag ** 2, dim=(-2, -1))
         return img[..., self._crop, self._crop] * (photons * self._norm)

@@ -1,0 +1,73 @@
+"""``check_controller``: does a controller class honour the contract? (like gymnasium's check_env)
+
+Each ``check_*`` raises :class:`ContractError` with a fix-it message.
+"""
+
+import json
+
+import torch
+
+from suite.plant import Plant
+from .base import Controller, Observation, Transition, controller_settings
+
+__all__ = ["ContractError", "check_controller"]
+
+
+class ContractError(TypeError):
+    """A controller breaks the contract of controllers/base.py."""
+
+
+def check_class(cls):
+    if not (isinstance(cls, type) and issubclass(cls, Controller)):
+        raise ContractError(f"{cls!r} must subclass controllers.base.Controller")
+    if not cls.name:
+        raise ContractError(f"{cls.__name__}: set a class attribute name = '...'")
+    if cls.zero_delay and not cls.privileged:
+        raise ContractError(f"{cls.__name__}: zero_delay is only allowed with privileged = True")
+    if cls.tunable and cls.tunable not in cls.defaults:
+        raise ContractError(f"{cls.__name__}: tunable {cls.tunable!r} must be a key of defaults")
+
+
+def check_act(cls, scenario, calibration, settings, batch=2, frames=3):
+    plant = Plant(scenario.plant, batch=batch, seed=0)
+    ctrl = cls()
+    ctrl.reset(calibration, torch.Generator().manual_seed(0), settings, batch=batch)
+    prev = None
+    for t in range(frames):
+        w = plant.measure()
+        if prev is not None:
+            ctrl.observe(Transition(t - 1, prev[0], prev[1], w))
+        v = ctrl.act(Observation(t, w, plant.oracle if cls.privileged else None))
+        if not isinstance(v, torch.Tensor):
+            raise ContractError(f"{cls.name}.act must return a torch.Tensor, got {type(v).__name__}")
+        if tuple(v.shape) != (batch, calibration.n_actuators):
+            raise ContractError(f"{cls.name}.act returned shape {tuple(v.shape)}; expected "
+                                f"(batch, n_actuators) = {(batch, calibration.n_actuators)}")
+        if v.dtype != w.dtype or v.device != w.device:
+            raise ContractError(f"{cls.name}.act returned {v.dtype} on {v.device}; use the slopes' "
+                                f"dtype and device ({w.dtype}, {w.device})")
+        if not torch.isfinite(v).all():
+            raise ContractError(f"{cls.name}.act returned non-finite commands")
+        (plant.apply_now if cls.zero_delay else plant.apply)(v)
+        prev = (w, v)
+        plant.step()
+    stats = ctrl.end_episode(0)
+    if not isinstance(stats, dict):
+        raise ContractError(f"{cls.name}.end_episode must return a dict of floats")
+    try:
+        json.dumps({**stats, **ctrl.info()})
+    except TypeError as e:
+        raise ContractError(f"{cls.name}: end_episode() and info() must be JSON-serialisable ({e})") from None
+
+
+def check_controller(cls, scenario=None, calibration=None):
+    """Run every check on ``cls`` (a ci-profile plant by default)."""
+    from scenarios import load_scenario
+    from suite.calibration import calibrate
+    check_class(cls)
+    scenario = scenario or load_scenario("mag0", "ci")
+    calibration = calibration or calibrate(scenario)
+    settings = controller_settings(cls, {}, {})
+    if cls.tunable:
+        settings[cls.tunable] = 0.3
+    check_act(cls, scenario, calibration, settings)
