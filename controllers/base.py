@@ -12,6 +12,7 @@ Controllers see slopes, their own commands and the calibration; only a class wit
 ``privileged = True`` gets the plant's oracle in its observations.
 """
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any, ClassVar
@@ -48,8 +49,8 @@ class Transition:
     next_slopes: torch.Tensor
 
 
-class Controller:
-    """Base class: override ``act``; the rest has sensible no-op defaults.
+class Controller(ABC):
+    """Base class: implement ``act``; the rest has sensible no-op defaults.
 
     Class attributes: ``name`` (registry key), ``privileged`` (reads the oracle),
     ``zero_delay`` (its command is applied in the same frame; privileged only),
@@ -71,8 +72,9 @@ class Controller:
         self.calibration, self.rng, self.settings = calibration, rng, settings
         self.device, self.dtype, self.batch = torch.device(device), dtype, batch
 
+    @abstractmethod
     def act(self, obs: Observation) -> torch.Tensor:
-        raise NotImplementedError(f"{type(self).__name__} must implement act()")
+        """Absolute DM command (B, n_act) in m for this frame."""
 
     def observe(self, transition: Transition) -> None:
         pass

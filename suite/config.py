@@ -175,9 +175,6 @@ class Scenario:
         self.protocol.check("protocol")
         _require(isinstance(self.controllers, dict), "controllers", "must be a table of tables")
 
-    def __hash__(self):  # dict field: hash by content
-        return hash(repr(to_dict(self)))
-
 
 def _type_name(tp) -> str:
     return getattr(tp, "__name__", str(tp))

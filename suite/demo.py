@@ -49,7 +49,8 @@ def demo(scenario: str, profile: str, out: str, seed: int = 0, device: str = "cp
         start = r.summary["learning_frames"]
         t = np.arange(r.residual_rms_m.shape[1] - start) / s.plant.frame_rate_hz
         ax1.plot(t, strehl_per_frame(r.residual_rms_m[0, start:], s.plant.science_wavelength_m), lw=0.8, label=n)
-    ax1.set_xlabel("time since evaluation start (s)")
+    ax1.axvline(s.protocol.transient_frames / s.plant.frame_rate_hz, color="grey", ls=":", lw=1)
+    ax1.set_xlabel("time since the loop closed (s); evaluation starts at the dotted line")
     ax1.set_ylabel("per-frame H-band Strehl")
     ax1.legend()
     fig.tight_layout()

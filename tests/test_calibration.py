@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
+import torch
 
 from scenarios import load_scenario
 from suite.calibration import cache_dir, calibrate, calibration_key
-from suite.optics.pupil import make_pupil
 from suite.plant import build_dm, build_pupil
 
 
@@ -33,7 +33,7 @@ def test_kl_modes_are_pupil_orthonormal_piston_free_and_sorted(ci_calibration):
     pupil = build_pupil(s.plant)
     dm = build_dm(s.plant, pupil)
     c = ci_calibration
-    surfaces = np.stack([dm.surface(__import__("torch").as_tensor(c.kl_basis[:, [k]].T, dtype=dm.gx.dtype))[0].numpy()
+    surfaces = np.stack([dm.surface(torch.as_tensor(c.kl_basis[:, [k]].T, dtype=dm.gx.dtype))[0].numpy()
                          for k in range(c.n_modes)])[:, pupil.mask].astype(np.float64)
     piston = surfaces.mean(axis=1)
     surfaces -= piston[:, None]
