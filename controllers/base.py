@@ -57,7 +57,9 @@ class Controller(ABC):
     ``learns`` (gets the learning episodes), ``tunable`` (a setting that 0 means "tuned"),
     ``defaults`` (settings and their default values; scenarios override them under
     ``[controllers.<name>]``). A list-valued ``tunable`` setting gives one value per loop
-    of a batch.
+    of a batch. ``tune_grid`` replaces ``protocol.tune_gains`` for the tunable;
+    ``borrowed`` maps a setting to the controller whose tuned value fills it when 0;
+    ``budget_setting`` names a frames setting that 0 fills with the learning budget.
     """
 
     name: ClassVar[str] = ""
@@ -66,6 +68,9 @@ class Controller(ABC):
     learns: ClassVar[bool] = False  # gets ``protocol.episodes`` episodes before evaluation
     tunable: ClassVar[str | None] = None  # setting grid-searched by ``aobench tune`` when 0
     defaults: ClassVar[dict] = {}
+    tune_grid: ClassVar[tuple[float, ...] | None] = None
+    borrowed: ClassVar[dict[str, str]] = {}
+    budget_setting: ClassVar[str | None] = None
 
     def reset(self, calibration: Calibration, rng: torch.Generator, settings: dict,
               device="cpu", dtype=torch.float32, batch: int = 1) -> None:

@@ -13,6 +13,9 @@ from .base import Controller, Observation, Transition, controller_settings
 __all__ = ["ContractError", "check_controller"]
 
 
+BUDGET_FRAMES = 60  # learning budget given to a controller with a ``budget_setting``
+
+
 class ContractError(TypeError):
     """A controller breaks the contract of controllers/base.py."""
 
@@ -68,6 +71,10 @@ def check_controller(cls, scenario=None, calibration=None):
     scenario = scenario or load_scenario("mag0", "ci")
     calibration = calibration or calibrate(scenario)
     settings = controller_settings(cls, {}, {})
-    if cls.tunable:
-        settings[cls.tunable] = 0.3
-    check_act(cls, scenario, calibration, settings)
+    for key in [cls.tunable, *cls.borrowed] if cls.tunable else list(cls.borrowed):
+        settings[key] = 0.3
+    frames = 3
+    if cls.budget_setting:  # learn briefly, then run past the end of the budget
+        settings[cls.budget_setting] = BUDGET_FRAMES
+        frames += BUDGET_FRAMES
+    check_act(cls, scenario, calibration, settings, frames=frames)

@@ -86,9 +86,11 @@ class WFSConfig:
 @dataclass(frozen=True)
 class DMConfig:
     coupling: float = 0.45  # influence at the neighbouring actuator
+    stroke_m: float = 10e-6  # commands saturate at ±stroke (3× the largest closed-loop command)
 
     def check(self, key):
         _require(0 < self.coupling < 1, f"{key}.coupling", f"must be in (0, 1), got {self.coupling}")
+        _require(self.stroke_m > 0, f"{key}.stroke_m", f"must be > 0, got {self.stroke_m}")
 
 
 @dataclass(frozen=True)

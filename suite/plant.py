@@ -129,13 +129,17 @@ class Plant:
         return torch.sqrt(torch.clamp(sq - mean * mean, min=0.0))
 
     # -- commands ----------------------------------------------------------------
+    def _saturate(self, command: torch.Tensor) -> torch.Tensor:
+        s = self.cfg.dm.stroke_m
+        return command.to(self.dtype).detach().clamp(-s, s)
+
     def apply(self, command: torch.Tensor):
-        """Queue command v_t (B, n_actuators) m; it is held from frame t + delay on."""
-        self._queue.append(command.to(self.dtype).detach().clone())
+        """Queue command v_t (B, n_actuators) m, clipped to ±stroke; held from frame t + delay on."""
+        self._queue.append(self._saturate(command))
 
     def apply_now(self, command: torch.Tensor):
-        """Zero-delay application (privileged controllers only): a_t = command."""
-        self.dm_command = command.to(self.dtype).detach().clone()
+        """Zero-delay application (privileged controllers only): a_t = command, clipped to ±stroke."""
+        self.dm_command = self._saturate(command)
 
     def step(self):
         """Advance to frame t + 1: move the layers, shift the delay line."""

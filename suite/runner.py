@@ -14,7 +14,7 @@ from .errors import AobenchError
 from .metrics import find_instability, latency_summary, marechal_strehl
 from .plant import Plant
 
-__all__ = ["RunResult", "run", "resolve_device"]
+__all__ = ["RunResult", "run", "resolve_device", "resolve_settings"]
 
 
 def resolve_device(device: str) -> torch.device:
@@ -35,6 +35,31 @@ class RunResult:
     latency_s: np.ndarray
     episodes: list = field(default_factory=list)
     commands: np.ndarray | None = None  # (T, B, n_record) of recorded actuators
+
+
+def resolve_settings(cls, scenario: Scenario, overrides: dict, learning_frames: int, device="cpu") -> dict:
+    """The controller's settings with every 0 placeholder filled: its tuned ``tunable``,
+    the tuned values it ``borrowed`` from another controller, its ``budget_setting``."""
+    from .tuning import tuned_value
+
+    cfg = controller_settings(cls, scenario.controllers.get(cls.name, {}), overrides)
+    if cls.tunable and _is_zero(cfg[cls.tunable]):
+        cfg[cls.tunable] = tuned_value(scenario, cls.name, device=device)["best"]
+    for key, other in cls.borrowed.items():
+        if _is_zero(cfg[key]):
+            cfg[key] = tuned_value(scenario, other, device=device)["best"]
+    key = cls.budget_setting
+    if key:
+        if cfg[key] == 0:
+            cfg[key] = learning_frames
+        if cfg[key] > learning_frames:
+            raise AobenchError(f"controllers.{cls.name}.{key} = {cfg[key]} exceeds the learning budget "
+                               f"protocol.episodes × episode_frames = {learning_frames} frames")
+    return cfg
+
+
+def _is_zero(value) -> bool:
+    return not isinstance(value, (list, tuple, np.ndarray)) and value == 0
 
 
 def _sync(device):
@@ -61,10 +86,8 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     if frames <= 0:
         raise AobenchError(f"--frames must be > 0, got {frames}")
     cls = get_controller(controller)
-    cfg = controller_settings(cls, scenario.controllers.get(controller, {}), settings or {})
-    if cls.tunable and cfg[cls.tunable] == 0:
-        from .tuning import tuned_value
-        cfg[cls.tunable] = tuned_value(scenario, controller, device=device)["best"]
+    learn = proto.episodes * proto.episode_frames if cls.learns else 0
+    cfg = resolve_settings(cls, scenario, settings or {}, learn, device)
     calib = calibrate(scenario)
     plant = Plant(scenario.plant, batch=batch, seed=seed, device=dev, shared_turbulence=shared_turbulence)
     ctrl = cls()
@@ -72,7 +95,6 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     rng.manual_seed(seed + 1_000_003)
     ctrl.reset(calib, rng, cfg, device=dev, dtype=plant.dtype, batch=batch)
 
-    learn = proto.episodes * proto.episode_frames if cls.learns else 0
     start_eval = learn + proto.transient_frames
     total = start_eval + frames
     res = np.empty((batch, total))
@@ -80,6 +102,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     lat = np.empty(total)
     rec = np.empty((total, batch, len(record_actuators))) if len(record_actuators) else None
     episodes, prev = [], None
+    diverged = np.full(batch, -1)  # first frame a loop's command was not finite
     bar = tqdm(range(total), desc=f"{scenario.name}/{controller}", unit="frame", delay=2.0,
                disable=None if progress else True, leave=False)
     for t in bar:
@@ -92,6 +115,11 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         v = ctrl.act(obs)
         _sync(dev)
         lat[t] = time.perf_counter() - t0
+        finite = torch.isfinite(v).all(dim=1)
+        if not bool(finite.all()):  # a diverged loop: open it (zero command), mark it unstable
+            lost = (~finite).cpu().numpy() & (diverged < 0)
+            diverged[lost] = t
+            v = torch.where(finite[:, None], v, torch.zeros_like(v))
         (plant.apply_now if cls.zero_delay else plant.apply)(v)
         res[:, t] = plant.rms(plant.residual_opd()).cpu().numpy()
         ol[:, t] = plant.rms(plant.turbulence_opd()).cpu().numpy()
@@ -110,6 +138,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
 
     unstable = find_instability(res, ol, proto.unstable_factor, proto.unstable_window,
                                 start=max(proto.unstable_window, start_eval))
+    unstable = np.where((diverged >= 0) & ((unstable < 0) | (diverged < unstable)), diverged, unstable)
     strehl = marechal_strehl(res[:, start_eval:], scenario.plant.science_wavelength_m)
     rms_nm = np.sqrt(np.mean(res[:, start_eval:] ** 2, axis=1)) * 1e9
     one = (lambda a: a[0]) if batch == 1 else (lambda a: list(a))

@@ -11,16 +11,21 @@ from .errors import AobenchError
 
 __all__ = ["tune", "tuned_value", "tuning_key"]
 
-TUNING_VERSION = 1
+TUNING_VERSION = 2
 
 
 def tuning_key(scenario, controller: str) -> str:
-    payload = {"v": TUNING_VERSION, "scenario": to_dict(scenario), "controller": controller}
+    """Hash of the scenario, the controller, its defaults and its grid."""
+    from controllers.base import get_controller
+    cls = get_controller(controller)
+    payload = {"v": TUNING_VERSION, "scenario": to_dict(scenario), "controller": controller,
+               "defaults": cls.defaults, "grid": cls.tune_grid}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def tune(scenario, controller: str, device: str = "cpu", progress: bool = True) -> dict:
-    """Run every value of ``protocol.tune_gains`` as one batch on the same turbulence.
+    """Run every value of the controller's ``tune_grid`` (default ``protocol.tune_gains``)
+    as one batch on the same turbulence.
 
     Returns {"setting", "grid", "strehl_h", "stable", "best"}; unstable values are
     skipped (misregistration narrows the stable range). Raises if none is stable.
@@ -31,7 +36,7 @@ def tune(scenario, controller: str, device: str = "cpu", progress: bool = True) 
     cls = get_controller(controller)
     if not cls.tunable:
         raise AobenchError(f"controller {controller!r} has no tunable setting")
-    grid = list(scenario.protocol.tune_gains)
+    grid = list(cls.tune_grid or scenario.protocol.tune_gains)
     result = run(scenario, controller, frames=scenario.protocol.tune_frames,
                  settings={cls.tunable: grid}, device=device, batch=len(grid),
                  shared_turbulence=True, progress=progress)

@@ -1,0 +1,118 @@
+"""Shared frame of the POL predictive controllers (``lqg``, ``eof``).
+
+Protocol (the same learning budget as PETS's episodes): for ``identification_frames``
+(0: the whole learning budget, ``protocol.episodes × episode_frames``) the controller
+*is* the integrator with the tuned integrator gain, and records POL telemetry. At the
+end of that window it identifies its model (:meth:`identify`) and switches; from then
+on every frame it predicts the turbulence d frames ahead (:meth:`predict`) and sends
+
+    v_t = (1 − k)·v_{t−1} + k·(−B·p̂_{t+d|t}),
+
+with the loop gain (blend) k tuned per scenario like the integrator's gain. k < 1 damps
+the loop through the WFS: the diffractive SH's optical gain is below 1 and falls with
+flux, so a POL estimate contains (1 − g_opt) of the controller's own residual, and a
+prediction that extrapolates amplifies it (``tests/test_predictive.py`` shows a full
+k = 1 loop losing to a blended one at magnitude 10).
+"""
+
+import torch
+
+from suite.errors import ConfigError
+from .base import Controller, Observation
+from .pseudo_open_loop import CommandHistory, PseudoOpenLoop
+
+__all__ = ["PredictiveController", "ModalTelemetry"]
+
+
+class ModalTelemetry:
+    """Ring buffer of the last ``capacity`` POL vectors, (B, capacity, n_modes)."""
+
+    def __init__(self, batch: int, capacity: int, n_modes: int, device, dtype):
+        self.buffer = torch.zeros(batch, capacity, n_modes, device=device, dtype=dtype)
+        self.capacity, self.count = capacity, 0
+
+    def append(self, p: torch.Tensor) -> None:
+        self.buffer[:, self.count % self.capacity] = p
+        self.count += 1
+
+    def last(self, n: int) -> torch.Tensor:
+        """The last n vectors in time order, oldest first: (B, n, n_modes)."""
+        n = min(n, self.count, self.capacity)
+        idx = torch.arange(self.count - n, self.count, device=self.buffer.device) % self.capacity
+        return self.buffer[:, idx]
+
+
+class PredictiveController(Controller):
+    """Integrator while identifying, then a blended POL prediction (see the module docstring).
+
+    Subclasses set ``defaults`` (including :data:`COMMON_DEFAULTS`), implement
+    :meth:`identify` and :meth:`predict`, and may override :meth:`telemetry_capacity`.
+    """
+
+    learns = True
+    tunable = "gain"
+    tune_grid = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+    borrowed = {"integrator_gain": "integrator"}
+    budget_setting = "identification_frames"
+    min_identification_frames = 50
+    #: gain: blend k (0 = tuned); integrator_gain: used while identifying (0 = the tuned
+    #: integrator gain); identification_frames: 0 = the whole learning budget.
+    COMMON_DEFAULTS = {"gain": 0.0, "integrator_gain": 0.0, "identification_frames": 0}
+
+    def reset(self, calibration, rng, settings, device="cpu", dtype=torch.float32, batch=1):
+        super().reset(calibration, rng, settings, device, dtype, batch)
+        n_id = int(settings["identification_frames"])
+        if n_id < self.min_identification_frames:
+            raise ConfigError(f"controllers.{self.name}.identification_frames: needs ≥ "
+                              f"{self.min_identification_frames} frames of telemetry, got {n_id} "
+                              "(or 0 for the whole learning budget with protocol.episodes > 0)")
+        self.identification_frames = n_id
+        self.delay = calibration.delay_frames
+        self.pol = PseudoOpenLoop(calibration, device, dtype)
+        self.C = calibration.tensor("reconstructor", device, dtype)
+        self.gain = self._per_loop(settings["gain"])
+        self.integrator_gain = self._per_loop(settings["integrator_gain"])
+        zero = torch.zeros(batch, calibration.n_actuators, device=device, dtype=dtype)
+        self.command, self.history = zero, CommandHistory(self.delay, zero)
+        self.telemetry = ModalTelemetry(batch, max(n_id, self.telemetry_capacity()), calibration.n_modes,
+                                        device, dtype)
+        self.switch_frame = None
+
+    def _per_loop(self, value) -> torch.Tensor:
+        """A scalar, or one value per loop of the batch as a (B, 1) column."""
+        v = torch.as_tensor(value, device=self.device, dtype=self.dtype)
+        return v.reshape(-1, 1) if v.ndim else v
+
+    def telemetry_capacity(self) -> int:
+        """Frames of POL telemetry the controller needs to keep (≥ identification_frames)."""
+        return 0
+
+    def identify(self, telemetry: torch.Tensor) -> None:
+        """Fit the model on POL telemetry (B, T, n_modes), oldest first."""
+        raise NotImplementedError
+
+    def predict(self, pol: torch.Tensor) -> torch.Tensor:
+        """Turbulence modes d frames ahead (B, n_modes) from this frame's POL vector."""
+        raise NotImplementedError
+
+    def act(self, obs: Observation) -> torch.Tensor:
+        pol = self.pol(obs.slopes, self.history.on_dm)
+        self.telemetry.append(pol)
+        if self.switch_frame is None:
+            v = self.command - self.integrator_gain * (obs.slopes @ self.C.T)
+            if self.telemetry.count == self.identification_frames:
+                self.identify(self.telemetry.last(self.identification_frames))
+                self.switch_frame = obs.frame + 1
+        else:
+            target = -(self.predict(pol) @ self.pol.modes_to_command.T)
+            v = (1 - self.gain) * self.command + self.gain * target
+        self.command = v
+        self.history.push(v)
+        return v
+
+    def _round(self, t: torch.Tensor):
+        return round(float(t), 4) if t.numel() == 1 else [round(float(x), 4) for x in t.flatten()]
+
+    def info(self) -> dict:
+        return {"gain": self._round(self.gain), "integrator_gain": self._round(self.integrator_gain),
+                "switch_frame": self.switch_frame}
