@@ -1,6 +1,7 @@
-"""``make bench``: plant frames per second at paper size, per-stage split, KL timing.
+"""``make bench``: plant frames per second at paper size, per-stage split, KL timing, and
+the per-step latency of the classical controllers (the integrator is the baseline).
 
-Prints one table; every number is measured in this run. CUDA rows appear when a
+Prints tables; every number is measured in this run. CUDA rows appear when a
 device is available.
 """
 
@@ -15,7 +16,7 @@ from scenarios import load_scenario
 from .calibration import calibrate
 from .plant import Plant
 
-__all__ = ["bench_plant", "main"]
+__all__ = ["bench_plant", "bench_controller", "main"]
 
 
 def _time(fn, device, repeat):
@@ -67,16 +68,77 @@ def bench_kl(profile: str) -> dict:
             "rss_before_mb": before / 1024}
 
 
+def bench_controller(name: str, profile: str, device: str, identification: int = 400,
+                     frames: int = 200, budget: int = 8000, window: int = 4000) -> dict:
+    """act() latency (s) per step after the switch on a live plant, plus the one-off costs:
+    identification on ``budget`` frames of telemetry (lqg) or a refit on ``window`` frames (eof)."""
+    from controllers.base import Observation, get_controller
+    from controllers.eof import fit_predictor
+    from controllers.lqg import delay_control_gain, kalman_filter_gain
+    from controllers.ar2 import identify_ar2
+
+    s = load_scenario("mag9", profile)
+    dev = torch.device(device)
+    calib = calibrate(s)
+    cls = get_controller(name)
+    settings = {**cls.defaults, "gain": 0.5}
+    if cls.budget_setting:
+        settings.update(integrator_gain=0.5, identification_frames=identification)
+    ctrl = cls()
+    ctrl.reset(calib, torch.Generator(device=dev).manual_seed(0), settings, device=dev)
+    plant = Plant(s.plant, seed=0, device=dev)
+    lat = []
+    for t in range(identification + frames):
+        w = plant.measure()
+        if dev.type == "cuda":
+            torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        v = ctrl.act(Observation(t, w))
+        if dev.type == "cuda":
+            torch.cuda.synchronize()
+        lat.append(time.perf_counter() - t0)
+        plant.apply(v)
+        plant.step()
+    steps = np.array(lat[identification:])
+    out = {"p50": float(np.median(steps)), "p99": float(np.percentile(steps, 99)), "one_off": None}
+    telemetry = torch.randn(1, budget, calib.n_modes, generator=torch.Generator().manual_seed(0))
+    t0 = time.perf_counter()
+    if name == "lqg":
+        model = identify_ar2(telemetry[0].double().numpy(), settings["ar_lags"], settings["radius"])
+        kalman_filter_gain(model)
+        delay_control_gain(model.a, calib.delay_frames, settings["control_weight"])
+        out["one_off"] = ("identification", time.perf_counter() - t0)
+    elif name == "eof":
+        fit_predictor(telemetry[:, -window:].to(dev), settings["history"], calib.delay_frames, settings["reg_grid"])
+        out["one_off"] = ("refit", time.perf_counter() - t0)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--profile", default="paper")
     ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--only", choices=["plant", "controllers"], help="run one part")
     a = ap.parse_args(argv)
-    torch.set_num_threads(torch.get_num_threads())
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    if a.only != "controllers":
+        _plant_tables(a, devices)
+    if a.only != "plant":
+        print(f"\ncontroller act() latency per step at {a.profile} size (mag9; after identification)")
+        head = f"{'device':6s} {'controller':11s} {'p50 ms':>8s} {'p99 ms':>8s}  one-off cost"
+        print(head)
+        print("-" * len(head))
+        for dev in devices:
+            for name in ("integrator", "lqg", "eof"):
+                r = bench_controller(name, a.profile, dev)
+                extra = f"{r['one_off'][0]} {r['one_off'][1]:.2f} s" if r["one_off"] else ""
+                print(f"{dev:6s} {name:11s} {1e3 * r['p50']:8.3f} {1e3 * r['p99']:8.3f}  {extra}")
+
+
+def _plant_tables(a, devices):
     kl = bench_kl(a.profile)
     print(f"calibration ({a.profile}): {kl['seconds']:.2f} s, process peak RSS {kl['peak_rss_mb']:.0f} MB "
           f"(before: {kl['rss_before_mb']:.0f} MB)")
-    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     print(f"\nplant at {a.profile} size, torch {torch.__version__}, {torch.get_num_threads()} threads")
     head = f"{'device':6s} {'batch':>5s} {'frames/s':>9s} {'loops·frames/s':>15s} | ms per frame: atmosphere  dm  wfs  reconstruction"
     print(head)
