@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 PROFILE ?= ci
 SCENARIO ?= mag0
 
-.PHONY: setup demo test test-slow bench convergence clean
+.PHONY: setup demo test test-slow bench bench-pets convergence clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -27,6 +27,9 @@ test-slow: setup
 
 bench: setup
 	$(PY) -m suite.bench
+
+bench-pets: setup
+	$(PY) -m suite.bench_pets
 
 convergence: setup
 	$(PY) -m suite.convergence --profile $(if $(filter ci,$(PROFILE)),quick,$(PROFILE))

@@ -148,6 +148,7 @@ class ProtocolConfig:
     tune_frames: int = 2000
     unstable_factor: float = 0.5  # unstable if window-mean residual > factor × open-loop rms
     unstable_window: int = 50
+    contrast_every: int = 10  # accumulate the long-exposure contrast every k-th evaluation frame (0: off)
 
     def check(self, key):
         _require(self.frames > 0, f"{key}.frames", f"must be > 0, got {self.frames}")
@@ -159,6 +160,7 @@ class ProtocolConfig:
         _require(self.tune_frames > 0, f"{key}.tune_frames", "must be > 0")
         _require(0 < self.unstable_factor, f"{key}.unstable_factor", "must be > 0")
         _require(self.unstable_window > 0, f"{key}.unstable_window", "must be > 0")
+        _require(self.contrast_every >= 0, f"{key}.contrast_every", "must be ≥ 0 (0 switches it off)")
 
 
 @dataclass(frozen=True)

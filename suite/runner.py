@@ -9,6 +9,7 @@ from tqdm.auto import tqdm
 
 from controllers.base import Observation, Transition, controller_settings, get_controller
 from .calibration import calibrate
+from .contrast import ContrastAccumulator, CoronagraphImager, band_mean
 from .config import Scenario
 from .errors import AobenchError
 from .metrics import find_instability, latency_summary, marechal_strehl
@@ -35,6 +36,12 @@ class RunResult:
     latency_s: np.ndarray
     episodes: list = field(default_factory=list)
     commands: np.ndarray | None = None  # (T, B, n_record) of recorded actuators
+    reward: np.ndarray | None = None  # (B, T) −‖C·w_t‖² in m²
+    contrast: np.ndarray | None = None  # (B, M, M) raw contrast map, 2 px per λ/D (suite/contrast.py)
+
+
+#: separation bands (λ/D at paper size, control radius 11.5 λ/D; scaled for other sizes)
+CONTRAST_BANDS = {"2_5": (2.0, 5.0), "5_8": (5.0, 8.0), "8_11": (8.0, 11.0), "12_15": (12.0, 15.0)}
 
 
 def resolve_settings(cls, scenario: Scenario, overrides: dict, learning_frames: int, device="cpu") -> dict:
@@ -100,13 +107,18 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     res = np.empty((batch, total))
     ol = np.empty((batch, total))
     lat = np.empty(total)
+    reward = np.empty((batch, total))  # −‖C·w_t‖² (m²): the paper's reward, for every controller
+    recon = calib.tensor("reconstructor", dev, plant.dtype)
     rec = np.empty((total, batch, len(record_actuators))) if len(record_actuators) else None
+    imager = CoronagraphImager(plant.pupil.mask, plant.pupil.n, scenario.plant.science_wavelength_m, device=dev)
+    contrast = ContrastAccumulator(imager, batch) if proto.contrast_every else None
     episodes, prev = [], None
     diverged = np.full(batch, -1)  # first frame a loop's command was not finite
     bar = tqdm(range(total), desc=f"{scenario.name}/{controller}", unit="frame", delay=2.0,
                disable=None if progress else True, leave=False)
     for t in bar:
         w = plant.measure()
+        reward[:, t] = -(w @ recon.T).pow(2).sum(1).cpu().numpy()
         if prev is not None:
             ctrl.observe(Transition(t - 1, prev[0], prev[1], w))
         obs = Observation(t, w, plant.oracle if cls.privileged else None)
@@ -123,6 +135,8 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         (plant.apply_now if cls.zero_delay else plant.apply)(v)
         res[:, t] = plant.rms(plant.residual_opd()).cpu().numpy()
         ol[:, t] = plant.rms(plant.turbulence_opd()).cpu().numpy()
+        if contrast is not None and t >= start_eval and (t - start_eval) % proto.contrast_every == 0:
+            contrast.add(plant.residual_opd())
         if rec is not None:
             rec[t] = plant.dm_command[:, list(record_actuators)].cpu().numpy()
         prev = (w, v)
@@ -132,6 +146,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
             seg = res[:, t + 1 - proto.episode_frames: t + 1]
             episodes.append({"episode": ep, "frames_end": t + 1,
                              "strehl_h": marechal_strehl(seg, scenario.plant.science_wavelength_m).tolist(),
+                             "reward": reward[:, t + 1 - proto.episode_frames: t + 1].sum(1).tolist(),
                              **stats})
         plant.step()
     bar.close()
@@ -156,4 +171,14 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         **ctrl.info(),
         "n_actuators": calib.n_actuators, "n_modes": calib.n_modes,
     }
-    return RunResult(summary, res, ol, lat, episodes, rec)
+    cmap = None
+    if contrast is not None:
+        cmap = contrast.contrast_map()
+        r, scale = imager.radius_map(), scenario.plant.telescope.n_subapertures / 2 / 11.5
+        summary["control_radius_lambda_d"] = scenario.plant.telescope.n_subapertures / 2
+        summary["contrast_frames"] = contrast.frames
+        for name, (lo, hi) in CONTRAST_BANDS.items():  # bands of the paper-size system, scaled
+            summary[f"contrast_{name}"] = one([float(f"{v:.4g}") for v in band_mean(cmap, r, lo * scale, hi * scale)])
+    if cls.learns:  # the learning curve: per episode Strehl, total reward and training stats
+        summary["learning_curve"] = [e for e in episodes if e["frames_end"] <= learn]
+    return RunResult(summary, res, ol, lat, episodes, rec, reward, cmap)

@@ -37,7 +37,7 @@ def test_scenarios_lists_the_five_paper_scenarios():
 
 @pytest.mark.parametrize("args,message", [
     (("run", "mag5", "integrator"), "unknown scenario 'mag5'; valid choices: mag0, mag0-mr14"),
-    (("run", "mag0", "pid"), "unknown controller 'pid'; valid choices: integrator"),
+    (("run", "mag0", "pid"), "unknown controller 'pid'; valid choices: eof, integrator, lqg"),
     (("run", "mag0", "integrator", "--profile", "huge"), "unknown profile 'huge'; valid choices: ci, paper, quick"),
     (("run", "mag0", "integrator", "--set", "plant.atmosphere.r0_m=-0.1"), "plant.atmosphere.r0_m: must be > 0"),
     (("run", "mag0", "integrator", "--set", "plant.wfs.magnitud=9"), "unknown key 'plant.wfs.magnitud'; valid keys:"),

@@ -1,0 +1,125 @@
+"""PETS on the controller contract (Nousiainen et al. 2021, Algorithms 1–2).
+
+Per frame t: residual voltages r_t = C·w_t (the paper's ΔV); state = the last 4 commands
+v_{t−1} … v_{t−4} and the last 4 residual voltages r_t … r_{t−3}, as images on the
+actuator grid. Action a_t = P·Δv (a command increment, projected onto the control
+space); v_t = v_{t−1} + a_t. The first episode sends zero-mean Gaussian random voltages
+(std ``explore_std_m``, projected; the paper's "random actions (DM control voltages)"),
+or with ``first_episode = "integrator"`` the tuned integrator plus Gaussian increments;
+after each episode the ensemble is re-initialised and retrained on the last ``window``
+frames; every later frame plans with CEM (controllers/pets/planner.py).
+"""
+
+import time
+
+import torch
+
+from suite.errors import ConfigError
+from ..base import Controller, Observation, register
+from .grid import ActuatorGrid
+from .model import ProbabilisticEnsemble
+from .planner import CEMSettings, Scales, plan
+from .train import train_ensemble
+
+__all__ = ["PETS"]
+
+HISTORY = 4  # m = k = 4 frames of commands and of residual voltages (the paper's table 2)
+
+
+@register
+class PETS(Controller):
+    name = "pets"
+    learns = True
+    borrowed = {"integrator_gain": "integrator"}
+    #: the paper's values; the ci and quick profiles reduce particles, iterations, epochs
+    #: (scenarios/profiles/*.toml, docs/CONTROLLERS.md).
+    defaults = {"members": 3, "hidden": 8, "particles": 2000, "elites": 200, "iterations": 20,
+                "horizon": 2, "init_std": 1.0, "epochs": 40, "batch_size": 64, "lr": 1e-3,
+                "window": 8000, "explore_std_m": 30e-9, "first_episode": "random", "integrator_gain": 0.0}
+
+    def reset(self, calibration, rng, settings, device="cpu", dtype=torch.float32, batch=1):
+        super().reset(calibration, rng, settings, device, dtype, batch)
+        s = settings
+        if s["first_episode"] not in ("random", "integrator"):
+            raise ConfigError(f"controllers.pets.first_episode: {s['first_episode']!r}; valid choices: integrator, random")
+        self.C = calibration.tensor("reconstructor", device, dtype)
+        self.P = calibration.tensor("projector", device, dtype)
+        self.grid = ActuatorGrid(calibration.actuator_index, calibration.n_side, device, dtype)
+        self.cem = CEMSettings.for_ensemble(int(s["particles"]), int(s["members"]), int(s["elites"]),
+                                            int(s["iterations"]), int(s["horizon"]), float(s["init_std"]))
+        n_act = calibration.n_actuators
+        zero = torch.zeros(batch, n_act, device=device, dtype=dtype)
+        self.command, self.action = zero, zero
+        self.commands = [zero] * HISTORY  # v_{t−1} … v_{t−4}
+        self.residuals = [zero] * HISTORY  # r_t … r_{t−3} (after this frame's measurement)
+        cap = int(s["window"])
+        self.r_log = torch.zeros(cap, batch, n_act, device=device, dtype=dtype)  # r_t
+        self.v_log = torch.zeros(cap, batch, n_act, device=device, dtype=dtype)  # v_t
+        self.frames = 0
+        self.model, self.scales = None, None
+
+    # -- acting ------------------------------------------------------------------
+    def act(self, obs: Observation) -> torch.Tensor:
+        r = obs.slopes @ self.C.T
+        self.residuals = [r] + self.residuals[:-1]
+        if self.model is None:  # first episode: exploration
+            noise = torch.randn(self.command.shape, generator=self.rng, device=self.device, dtype=self.dtype)
+            noise = (noise * float(self.settings["explore_std_m"])) @ self.P.T
+            if self.settings["first_episode"] == "random":  # zero-mean Gaussian voltages
+                a = noise - self.command
+            else:  # the integrator, with zero-mean Gaussian increments added
+                a = -float(self.settings["integrator_gain"]) * r + noise
+        else:
+            a = self._plan()
+        self.command = self.command + a
+        self.action = a
+        slot = self.frames % self.r_log.shape[0]
+        self.r_log[slot], self.v_log[slot] = r, self.command
+        self.frames += 1
+        self.commands = [self.command] + self.commands[:-1]
+        return self.command
+
+    def _plan(self) -> torch.Tensor:
+        sc = self.scales
+        img = self.grid.to_image
+        commands = torch.stack([img(v) for v in self.commands], 1) / sc.command  # v_{t−1} … v_{t−4}
+        residuals = torch.stack([img(r) for r in self.residuals], 1) / sc.residual
+        with torch.inference_mode():
+            return plan(self.model, self.grid, self.P, commands, residuals, self.action, sc, self.cem, self.rng)
+
+    # -- learning ----------------------------------------------------------------
+    def _dataset(self):
+        """Inputs (S, 9, H, W) and targets (S, H, W) from the logged window, normalised."""
+        n = min(self.frames, self.r_log.shape[0])
+        order = (torch.arange(self.frames - n, self.frames, device=self.device) % self.r_log.shape[0])
+        r, v = self.r_log[order], self.v_log[order]  # (T, B, n_act), oldest first
+        t = torch.arange(HISTORY, n - 1, device=self.device)  # frames with a full history and a next frame
+        a = v[t] - v[t - 1]
+        cmds = torch.stack([v[t - 1 - i] for i in range(HISTORY)], 2)  # (S, B, 4, n_act)
+        ress = torch.stack([r[t - i] for i in range(HISTORY)], 2)
+        scales = Scales(command=_rms(v), residual=_rms(r), action=_rms(a))
+        img = self.grid.to_image
+        x = torch.cat([img(cmds) / scales.command, img(ress) / scales.residual,
+                       img(a).unsqueeze(2) / scales.action], 2)
+        y = img(r[t + 1]) / scales.residual
+        return x.flatten(0, 1), y.flatten(0, 1), scales
+
+    def end_episode(self, episode: int) -> dict[str, float]:
+        t0 = time.perf_counter()
+        if self.frames < HISTORY + 2 + int(self.settings["batch_size"]):
+            return {"train_samples": 0}  # too short to learn from: keep exploring
+        x, y, scales = self._dataset()
+        seed = int(torch.randint(0, 2 ** 31 - 1, (1,), generator=self.rng, device=self.device))
+        with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else []):
+            torch.manual_seed(seed)
+            model = ProbabilisticEnsemble(int(self.settings["members"]), hidden=int(self.settings["hidden"]))
+        model = model.to(self.device, self.dtype)
+        losses = train_ensemble(model, x, y, self.grid.mask, int(self.settings["epochs"]),
+                                int(self.settings["batch_size"]), float(self.settings["lr"]), self.rng)
+        self.model, self.scales = model.eval(), scales
+        return {"train_loss": round(losses[-1], 5), "train_seconds": round(time.perf_counter() - t0, 3),
+                "train_samples": int(x.shape[0])}
+
+
+def _rms(x: torch.Tensor) -> float:
+    return max(float(x.pow(2).mean().sqrt()), 1e-12)

@@ -1,0 +1,77 @@
+"""The dynamics model: an ensemble of probabilistic CNNs on the actuator grid.
+
+Each member maps the state images and the action (C_in = 4 commands + 4 residual-voltage
+frames + 1 action = 9 channels, normalised) through two hidden 3×3 convolutions of 8
+maps with LeakyReLU to the mean and log-variance of the next residual-voltage image. All
+members run in one grouped convolution: inputs (N, E, C_in, H, W), outputs (N, E, H, W).
+The log-variance is bounded softly between learned limits (Chua et al. 2018).
+
+The first convolution is linear in its input channels, so the planner evaluates it as a
+sum over a partition of the channels (:meth:`first_partial`): what every particle shares
+once, what differs per particle for each particle.
+"""
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+__all__ = ["ProbabilisticEnsemble", "STATE_CHANNELS"]
+
+STATE_CHANNELS = 8  # 4 commands + 4 residual voltages; the action is channel 8
+
+
+def _channels_last(x: torch.Tensor) -> torch.Tensor:
+    """Grouped convolutions run about 2× faster on CPU in channels-last layout (same numbers)."""
+    return x.contiguous(memory_format=torch.channels_last)
+
+
+class ProbabilisticEnsemble(nn.Module):
+    def __init__(self, members: int = 3, in_channels: int = STATE_CHANNELS + 1, hidden: int = 8,
+                 kernel: int = 3, negative_slope: float = 0.01):
+        super().__init__()
+        self.members, self.in_channels, self.hidden, self.pad = members, in_channels, hidden, kernel // 2
+        self.slope = negative_slope
+        self.conv1 = nn.Conv2d(members * in_channels, members * hidden, kernel, padding=self.pad, groups=members)
+        self.conv2 = nn.Conv2d(members * hidden, members * hidden, kernel, padding=self.pad, groups=members)
+        self.out = nn.Conv2d(members * hidden, members * 2, kernel, padding=self.pad, groups=members)
+        self.max_logvar = nn.Parameter(torch.full((members, 1, 1), 0.5))
+        self.min_logvar = nn.Parameter(torch.full((members, 1, 1), -10.0))
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """x (N, E, C_in, H, W) → mean, log-variance (N, E, H, W)."""
+        n, e, c, h, w = x.shape
+        return self.head(self.conv1(_channels_last(x.reshape(n, e * c, h, w))))
+
+    def head(self, pre1: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """From the first layer's pre-activation (N, E·hidden, H, W) to mean, log-variance."""
+        hid = F.leaky_relu(self.conv2(F.leaky_relu(pre1, self.slope)), self.slope)
+        o = self.out(hid)
+        n, _, h, w = o.shape
+        o = o.view(n, self.members, 2, h, w)
+        mean, logvar = o[:, :, 0], o[:, :, 1]
+        logvar = self.max_logvar - F.softplus(self.max_logvar - logvar)
+        logvar = self.min_logvar + F.softplus(logvar - self.min_logvar)
+        return mean, logvar
+
+    def first_partial(self, x: torch.Tensor, channels, bias: bool = False) -> torch.Tensor:
+        """First-layer pre-activation of some input channels only: x (N, E, len(channels), H, W)
+        → (N, E·hidden, H, W). By linearity the full pre-activation is the sum over a
+        partition of the channels (plus the bias once)."""
+        n, e, c, h, w = x.shape
+        k = self.conv1.weight.shape[-2:]
+        weight = self.conv1.weight.view(e, self.hidden, self.in_channels, *k)[:, :, list(channels)]
+        return F.conv2d(_channels_last(x.reshape(n, e * c, h, w)), weight.reshape(e * self.hidden, c, *k),
+                        self.conv1.bias if bias else None, padding=self.pad, groups=e)
+
+    def member_forward(self, i: int, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Member i alone, x (N, C_in, H, W): the per-member reference for the batched call."""
+        def part(conv, c_out):
+            w = conv.weight[i * c_out:(i + 1) * c_out]
+            b = conv.bias[i * c_out:(i + 1) * c_out]
+            return w, b
+        h1 = F.leaky_relu(F.conv2d(x, *part(self.conv1, self.hidden), padding=self.pad), self.slope)
+        h2 = F.leaky_relu(F.conv2d(h1, *part(self.conv2, self.hidden), padding=self.pad), self.slope)
+        o = F.conv2d(h2, *part(self.out, 2), padding=self.pad)
+        logvar = self.max_logvar[i] - F.softplus(self.max_logvar[i] - o[:, 1])
+        logvar = self.min_logvar[i] + F.softplus(logvar - self.min_logvar[i])
+        return o[:, 0], logvar

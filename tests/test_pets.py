@@ -1,0 +1,99 @@
+"""PETS parts: ensemble learning, bootstrap, batched = per-member, CEM, projection, fast = reference plan."""
+
+import numpy as np
+import torch
+
+from controllers.pets.grid import ActuatorGrid
+from controllers.pets.model import ProbabilisticEnsemble
+from controllers.pets.planner import CEMSettings, Scales, _sample, cem, plan, plan_reference
+from controllers.pets.train import gaussian_nll, train_ensemble
+from scenarios import load_scenario
+from suite.calibration import calibrate
+
+SIDE = 6
+GRID = ActuatorGrid(np.arange(SIDE * SIDE), SIDE)
+
+
+def linear_gaussian(samples, noise_std, seed):
+    """Next image = 0.8·(channel 4) − 0.5·(action channel) + N(0, noise²), per pixel."""
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(samples, 9, SIDE, SIDE, generator=g)
+    y = 0.8 * x[:, 4] - 0.5 * x[:, 8] + noise_std * torch.randn(samples, SIDE, SIDE, generator=g)
+    return x, y
+
+
+def _heldout_nll(model, x, y):
+    with torch.no_grad():
+        mean, logvar = model(x.unsqueeze(1).expand(-1, model.members, -1, -1, -1))
+        return float(gaussian_nll(mean, logvar, y.unsqueeze(1), GRID.mask)), mean, logvar
+
+
+def test_ensemble_learns_a_linear_gaussian_transition():
+    noise = 0.3
+    x, y = linear_gaussian(2000, noise, 0)
+    xt, yt = linear_gaussian(500, noise, 1)
+    torch.manual_seed(0)
+    model = ProbabilisticEnsemble(3)
+    before, _, _ = _heldout_nll(model, xt, yt)
+    train_ensemble(model, x, y, GRID.mask, epochs=60, batch_size=64, lr=3e-3, generator=torch.Generator().manual_seed(0))
+    after, mean, logvar = _heldout_nll(model, xt, yt)
+    assert after < before - 1.0
+    predicted_std = float(torch.exp(0.5 * logvar).mean())
+    assert abs(predicted_std - noise) / noise < 0.2
+    assert float(((mean - yt.unsqueeze(1)) ** 2).mean().sqrt()) < 1.2 * noise
+
+
+def test_bootstrap_members_differ_and_batched_equals_per_member():
+    x, y = linear_gaussian(300, 0.3, 2)
+    torch.manual_seed(1)
+    model = ProbabilisticEnsemble(3)
+    train_ensemble(model, x, y, GRID.mask, epochs=5, batch_size=64, lr=3e-3, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        mean, logvar = model(x[:50].unsqueeze(1).expand(-1, 3, -1, -1, -1))
+        for m in range(3):
+            ref_mean, ref_logvar = model.member_forward(m, x[:50])
+            torch.testing.assert_close(mean[:, m], ref_mean, atol=1e-5, rtol=1e-5)
+            torch.testing.assert_close(logvar[:, m], ref_logvar, atol=1e-5, rtol=1e-5)
+    assert (mean[:, 0] - mean[:, 1]).abs().mean() > 1e-3  # different resamples, different members
+
+
+def test_first_layer_partition_sums_to_the_full_layer():
+    model = ProbabilisticEnsemble(3)
+    x = torch.randn(4, 3, 9, SIDE, SIDE)
+    full = model.conv1(x.reshape(4, 27, SIDE, SIDE))
+    parts = model.first_partial(x[:, :, :5], range(5), bias=True) + model.first_partial(x[:, :, 5:], range(5, 9))
+    torch.testing.assert_close(parts, full, atol=1e-5, rtol=1e-5)
+
+
+def test_cem_finds_the_optimum_of_a_known_quadratic():
+    n = 20
+    target = torch.linspace(-1, 1, 2 * n).view(1, 2, n)
+    weights = torch.linspace(0.5, 2.0, n)
+    cfg = CEMSettings(particles=400, elites=40, iterations=30, horizon=2)
+    reward = lambda a: -(weights * (a - target.unsqueeze(1)) ** 2).sum(dim=(-2, -1))
+    mu = cem(reward, torch.zeros(1, 2, n), cfg, torch.Generator().manual_seed(0), torch.eye(n))
+    assert float((mu - target).abs().max()) < 0.05
+
+
+def test_sampled_actions_lie_in_the_control_space():
+    calib = calibrate(load_scenario("mag0", "ci"))
+    p = torch.as_tensor(calib.projector, dtype=torch.float32)
+    a = _sample(torch.zeros(2, 2, calib.n_actuators), torch.ones(2, 2, calib.n_actuators), 10,
+                torch.Generator().manual_seed(0), p)
+    torch.testing.assert_close(a @ p.T, a, atol=1e-4, rtol=1e-4)
+    # a waffle-like pattern (outside the KL control space) is removed
+    assert float((torch.randn(1, calib.n_actuators) @ p.T).norm()) < float(torch.randn(1, calib.n_actuators).norm())
+
+
+def test_fast_plan_equals_the_reference_plan():
+    torch.manual_seed(0)
+    model = ProbabilisticEnsemble(3)
+    state = torch.randn(2, 8, SIDE, SIDE)
+    prev = torch.randn(2, SIDE * SIDE) * 0.1
+    for horizon in (2, 3):
+        cfg = CEMSettings(particles=150, elites=15, iterations=3, horizon=horizon)
+        args = (model, GRID, torch.eye(SIDE * SIDE), state[:, :4], state[:, 4:], prev, Scales(1.0, 2.0, 0.5), cfg)
+        with torch.inference_mode():
+            fast = plan(*args, torch.Generator().manual_seed(3))
+            ref = plan_reference(*args, torch.Generator().manual_seed(3))
+        torch.testing.assert_close(fast, ref, atol=1e-5, rtol=1e-4)
