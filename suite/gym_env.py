@@ -2,7 +2,7 @@
 
 Observation: the WFS slopes w_t (n_slopes,) in pixels, or the residual voltages C·w_t
 (n_act,) divided by ``action_scale_m`` (``observation="voltages"``). Action: the DM command
-increment (n_act,) in units of ``action_scale_m`` (default 100 nm), in [−1, 1], projected onto the
+increment (n_act,) in units of ``action_scale_m`` (default 1 µm, so ±1 µm per frame at most), in [−1, 1], projected onto the
 control space (P) and applied with the plant's 2-frame delay; commands saturate at the
 DM stroke. Reward: −‖C·w_{t+1}‖² / (n_act · action_scale_m²), the paper's reward made
 O(1). An episode is ``protocol.episode_frames`` steps (truncation); info carries the
@@ -27,7 +27,7 @@ class AOEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, scenario: str = "mag0", profile: str = "ci", observation: str = "slopes",
-                 action_scale_m: float = 1e-7, max_action: float = 1.0, overrides=()):
+                 action_scale_m: float = 1e-6, max_action: float = 1.0, overrides=()):
         if observation not in ("slopes", "voltages"):
             raise ValueError(f"observation must be 'slopes' or 'voltages', got {observation!r}")
         self.scenario = load_scenario(scenario, profile, list(overrides))
