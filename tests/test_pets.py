@@ -97,3 +97,11 @@ def test_fast_plan_equals_the_reference_plan():
             fast = plan(*args, torch.Generator().manual_seed(3))
             ref = plan_reference(*args, torch.Generator().manual_seed(3))
         torch.testing.assert_close(fast, ref, atol=1e-5, rtol=1e-4)
+
+
+def test_a_model_without_the_action_input_keeps_its_weights_at_zero():
+    x, y = linear_gaussian(200, 0.3, 4)
+    model = ProbabilisticEnsemble(3, action_input=False)
+    train_ensemble(model, x, y, GRID.mask, epochs=2, batch_size=64, lr=3e-3, generator=torch.Generator().manual_seed(0))
+    assert float(model.conv1.weight[:, -1].abs().max()) == 0.0
+    assert float(model.conv1.weight[:, :-1].abs().max()) > 0.0

@@ -35,7 +35,8 @@ class PETS(Controller):
     #: (scenarios/profiles/*.toml, docs/CONTROLLERS.md).
     defaults = {"members": 3, "hidden": 8, "particles": 2000, "elites": 200, "iterations": 20,
                 "horizon": 2, "init_std": 1.0, "epochs": 40, "batch_size": 64, "lr": 1e-3,
-                "window": 8000, "explore_std_m": 30e-9, "first_episode": "random", "integrator_gain": 0.0}
+                "window": 8000, "explore_std_m": 30e-9, "first_episode": "random", "integrator_gain": 0.0,
+                "action_input": True}
 
     def reset(self, calibration, rng, settings, device="cpu", dtype=torch.float32, batch=1):
         super().reset(calibration, rng, settings, device, dtype, batch)
@@ -112,7 +113,8 @@ class PETS(Controller):
         seed = int(torch.randint(0, 2 ** 31 - 1, (1,), generator=self.rng, device=self.device))
         with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else []):
             torch.manual_seed(seed)
-            model = ProbabilisticEnsemble(int(self.settings["members"]), hidden=int(self.settings["hidden"]))
+            model = ProbabilisticEnsemble(int(self.settings["members"]), hidden=int(self.settings["hidden"]),
+                                          action_input=bool(self.settings["action_input"]))
         model = model.to(self.device, self.dtype)
         losses = train_ensemble(model, x, y, self.grid.mask, int(self.settings["epochs"]),
                                 int(self.settings["batch_size"]), float(self.settings["lr"]), self.rng)

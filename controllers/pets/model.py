@@ -27,7 +27,7 @@ def _channels_last(x: torch.Tensor) -> torch.Tensor:
 
 class ProbabilisticEnsemble(nn.Module):
     def __init__(self, members: int = 3, in_channels: int = STATE_CHANNELS + 1, hidden: int = 8,
-                 kernel: int = 3, negative_slope: float = 0.01):
+                 kernel: int = 3, negative_slope: float = 0.01, action_input: bool = True):
         super().__init__()
         self.members, self.in_channels, self.hidden, self.pad = members, in_channels, hidden, kernel // 2
         self.slope = negative_slope
@@ -36,6 +36,13 @@ class ProbabilisticEnsemble(nn.Module):
         self.out = nn.Conv2d(members * hidden, members * 2, kernel, padding=self.pad, groups=members)
         self.max_logvar = nn.Parameter(torch.full((members, 1, 1), 0.5))
         self.min_logvar = nn.Parameter(torch.full((members, 1, 1), -10.0))
+        if not action_input:  # the known delay: a_t cannot change r_{t+1}; keep its weights at 0
+            keep = torch.ones_like(self.conv1.weight)
+            keep[:, -1] = 0.0
+            self.register_buffer("_action_keep", keep)  # moves with .to(device)
+            with torch.no_grad():
+                self.conv1.weight.mul_(keep)
+            self.conv1.weight.register_hook(lambda g: g * self._action_keep)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """x (N, E, C_in, H, W) → mean, log-variance (N, E, H, W)."""
