@@ -15,6 +15,8 @@ prediction that extrapolates amplifies it (``tests/test_predictive.py`` shows a 
 k = 1 loop losing to a blended one at magnitude 10).
 """
 
+from abc import abstractmethod
+
 import torch
 
 from suite.errors import ConfigError
@@ -87,13 +89,13 @@ class PredictiveController(Controller):
         """Frames of POL telemetry the controller needs to keep (≥ identification_frames)."""
         return 0
 
+    @abstractmethod
     def identify(self, telemetry: torch.Tensor) -> None:
         """Fit the model on POL telemetry (B, T, n_modes), oldest first."""
-        raise NotImplementedError
 
+    @abstractmethod
     def predict(self, pol: torch.Tensor) -> torch.Tensor:
         """Turbulence modes d frames ahead (B, n_modes) from this frame's POL vector."""
-        raise NotImplementedError
 
     def act(self, obs: Observation) -> torch.Tensor:
         pol = self.pol(obs.slopes, self.history.on_dm)
