@@ -23,7 +23,7 @@ from suite.calibration import Calibration
 from suite.errors import ConfigError, UnknownNameError
 
 __all__ = ["Observation", "Transition", "Controller", "register", "registry", "get_controller",
-           "controller_settings"]
+           "controller_settings", "per_loop", "rounded"]
 
 
 @dataclass
@@ -90,6 +90,17 @@ class Controller(ABC):
     def info(self) -> dict:
         """Extra fields for the run's JSON (e.g. the gain used)."""
         return {}
+
+
+def per_loop(value, device, dtype) -> torch.Tensor:
+    """A scalar setting, or one value per loop of a batch as a (B, 1) column (e.g. tuning gains)."""
+    v = torch.as_tensor(value, device=device, dtype=dtype)
+    return v.reshape(-1, 1) if v.ndim else v
+
+
+def rounded(t: torch.Tensor, digits: int = 4):
+    """A :func:`per_loop` tensor for the run's JSON: a number, or a list of one per loop."""
+    return round(float(t), digits) if t.numel() == 1 else [round(float(x), digits) for x in t.flatten()]
 
 
 _REGISTRY: dict[str, type[Controller]] = {}

@@ -3,7 +3,7 @@ that reproduces the residual, which the DM must cancel; docs/CONVENTIONS.md)."""
 
 import torch
 
-from .base import Controller, Observation, register
+from .base import Controller, Observation, per_loop, register, rounded
 
 __all__ = ["Integrator"]
 
@@ -18,8 +18,7 @@ class Integrator(Controller):
     def reset(self, calibration, rng, settings, device="cpu", dtype=torch.float32, batch=1):
         super().reset(calibration, rng, settings, device, dtype, batch)
         self.C = calibration.tensor("reconstructor", device, dtype)
-        gain = torch.as_tensor(settings["gain"], device=device, dtype=dtype)
-        self.gain = gain.reshape(-1, 1) if gain.ndim else gain  # a (B,) gain tunes B loops at once
+        self.gain = per_loop(settings["gain"], device, dtype)  # a (B,) gain tunes B loops at once
         self.command = torch.zeros(batch, calibration.n_actuators, device=device, dtype=dtype)
 
     def act(self, obs: Observation) -> torch.Tensor:
@@ -27,5 +26,4 @@ class Integrator(Controller):
         return self.command
 
     def info(self):
-        g = self.gain
-        return {"gain": round(float(g), 4) if g.numel() == 1 else [round(float(x), 4) for x in g.flatten()]}
+        return {"gain": rounded(self.gain)}

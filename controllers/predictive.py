@@ -20,7 +20,7 @@ from abc import abstractmethod
 import torch
 
 from suite.errors import ConfigError
-from .base import Controller, Observation
+from .base import Controller, Observation, per_loop, rounded
 from .pseudo_open_loop import CommandHistory, PseudoOpenLoop
 
 __all__ = ["PredictiveController", "ModalTelemetry"]
@@ -72,18 +72,13 @@ class PredictiveController(Controller):
         self.delay = calibration.delay_frames
         self.pol = PseudoOpenLoop(calibration, device, dtype)
         self.C = calibration.tensor("reconstructor", device, dtype)
-        self.gain = self._per_loop(settings["gain"])
-        self.integrator_gain = self._per_loop(settings["integrator_gain"])
+        self.gain = per_loop(settings["gain"], self.device, dtype)
+        self.integrator_gain = per_loop(settings["integrator_gain"], self.device, dtype)
         zero = torch.zeros(batch, calibration.n_actuators, device=device, dtype=dtype)
         self.command, self.history = zero, CommandHistory(self.delay, zero)
         self.telemetry = ModalTelemetry(batch, max(n_id, self.telemetry_capacity()), calibration.n_modes,
                                         device, dtype)
         self.switch_frame = None
-
-    def _per_loop(self, value) -> torch.Tensor:
-        """A scalar, or one value per loop of the batch as a (B, 1) column."""
-        v = torch.as_tensor(value, device=self.device, dtype=self.dtype)
-        return v.reshape(-1, 1) if v.ndim else v
 
     def telemetry_capacity(self) -> int:
         """Frames of POL telemetry the controller needs to keep (≥ identification_frames)."""
@@ -112,9 +107,6 @@ class PredictiveController(Controller):
         self.history.push(v)
         return v
 
-    def _round(self, t: torch.Tensor):
-        return round(float(t), 4) if t.numel() == 1 else [round(float(x), 4) for x in t.flatten()]
-
     def info(self) -> dict:
-        return {"gain": self._round(self.gain), "integrator_gain": self._round(self.integrator_gain),
+        return {"gain": rounded(self.gain), "integrator_gain": rounded(self.integrator_gain),
                 "switch_frame": self.switch_frame}

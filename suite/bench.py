@@ -74,8 +74,6 @@ def bench_controller(name: str, profile: str, device: str, identification: int =
     identification on ``budget`` frames of telemetry (lqg) or a refit on ``window`` frames (eof)."""
     from controllers.base import Observation, get_controller
     from controllers.eof import fit_predictor
-    from controllers.lqg import delay_control_gain, kalman_filter_gain
-    from controllers.ar2 import identify_ar2
 
     s = load_scenario("mag9", profile)
     dev = torch.device(device)
@@ -104,9 +102,7 @@ def bench_controller(name: str, profile: str, device: str, identification: int =
     telemetry = torch.randn(1, budget, calib.n_modes, generator=torch.Generator().manual_seed(0))
     t0 = time.perf_counter()
     if name == "lqg":
-        model = identify_ar2(telemetry[0].double().numpy(), settings["ar_lags"], settings["radius"])
-        kalman_filter_gain(model)
-        delay_control_gain(model.a, calib.delay_frames, settings["control_weight"])
+        ctrl.identify(telemetry.to(dev))
         out["one_off"] = ("identification", time.perf_counter() - t0)
     elif name == "eof":
         fit_predictor(telemetry[:, -window:].to(dev), settings["history"], calib.delay_frames, settings["reg_grid"])

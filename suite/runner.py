@@ -110,8 +110,10 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     reward = np.empty((batch, total))  # −‖C·w_t‖² (m²): the paper's reward, for every controller
     recon = calib.tensor("reconstructor", dev, plant.dtype)
     rec = np.empty((total, batch, len(record_actuators))) if len(record_actuators) else None
-    imager = CoronagraphImager(plant.pupil.mask, plant.pupil.n, scenario.plant.science_wavelength_m, device=dev)
-    contrast = ContrastAccumulator(imager, batch) if proto.contrast_every else None
+    contrast = None
+    if proto.contrast_every:
+        imager = CoronagraphImager(plant.pupil.mask, plant.pupil.n, scenario.plant.science_wavelength_m, device=dev)
+        contrast = ContrastAccumulator(imager, batch)
     episodes, prev = [], None
     diverged = np.full(batch, -1)  # first frame a loop's command was not finite
     bar = tqdm(range(total), desc=f"{scenario.name}/{controller}", unit="frame", delay=2.0,

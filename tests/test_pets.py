@@ -81,8 +81,9 @@ def test_sampled_actions_lie_in_the_control_space():
     a = _sample(torch.zeros(2, 2, calib.n_actuators), torch.ones(2, 2, calib.n_actuators), 10,
                 torch.Generator().manual_seed(0), p)
     torch.testing.assert_close(a @ p.T, a, atol=1e-4, rtol=1e-4)
-    # a waffle-like pattern (outside the KL control space) is removed
-    assert float((torch.randn(1, calib.n_actuators) @ p.T).norm()) < float(torch.randn(1, calib.n_actuators).norm())
+    # what lies outside the KL control space (piston, the truncated modes) is removed
+    v = torch.randn(1, calib.n_actuators, generator=torch.Generator().manual_seed(1))
+    assert float((v @ p.T).norm()) < float(v.norm())
 
 
 def test_fast_plan_equals_the_reference_plan():
