@@ -5,7 +5,10 @@ PY := $(VENV)/bin/python
 PROFILE ?= ci
 SCENARIO ?= mag0
 
-.PHONY: setup demo test test-slow bench bench-pets convergence clean
+FIGURES := fig2 fig3 fig4 fig5 fig6 fig7
+
+.PHONY: setup demo test test-slow bench bench-pets convergence clean figures tables regress \
+	update-reference paper $(FIGURES)
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +36,26 @@ bench-pets: setup
 
 convergence: setup
 	$(PY) -m suite.convergence --profile $(if $(filter ci,$(PROFILE)),quick,$(PROFILE))
+
+# Figures and tables read the run store (results/store) and run only what is missing.
+$(FIGURES): setup
+	$(VENV)/bin/aobench report $@ --profile $(PROFILE)
+
+figures: setup
+	$(VENV)/bin/aobench report figures --profile $(PROFILE)
+
+tables: setup
+	$(VENV)/bin/aobench report tables --profile $(PROFILE)
+
+regress: setup
+	$(VENV)/bin/aobench report regress --profile ci
+
+update-reference: setup
+	$(VENV)/bin/aobench report update-reference --profile ci
+
+paper: setup
+	$(VENV)/bin/aobench report tables --profile paper
+	$(VENV)/bin/aobench report figures --profile paper
 
 clean:
 	rm -rf $(VENV) results/demo

@@ -1,4 +1,4 @@
-"""The ``aobench`` command: scenarios, calibrate, run, tune, controllers, demo."""
+"""The ``aobench`` command: scenarios, calibrate, run, runs, sweep, telemetry, tune, controllers, demo."""
 
 import argparse
 import json
@@ -35,18 +35,93 @@ def cmd_calibrate(a):
     _print({"scenario": s.name, "profile": s.profile, **calibrate(s, use_cache=not a.no_cache).summary()}, a.json)
 
 
+def _split_set(items):
+    """``--set`` items → (scenario overrides, controller settings)."""
+    from scenarios import parse_override
+    settings = {}
+    for o in items:
+        if o.startswith("controller."):
+            settings.update(parse_override(o[len("controller."):]))
+    return tuple(o for o in items if not o.startswith("controller.")), settings
+
+
 def cmd_run(a):
     from scenarios import load_scenario
-    from suite.runner import run
-    s = load_scenario(a.scenario, a.profile, [o for o in a.set if not o.startswith("controller.")])
-    settings = {}
-    for o in a.set:
-        if o.startswith("controller."):
-            from scenarios import parse_override
-            settings.update(parse_override(o[len("controller."):]))
-    r = run(s, a.controller, seed=a.seed, frames=a.frames, settings=settings, device=a.device,
-            progress=not a.json)
-    _print(r.summary, a.json)
+    from suite.store import RunSpec, RunStore
+    overrides, settings = _split_set(a.set)
+    seed = a.seed if a.seed is not None else load_scenario(a.scenario, a.profile, list(overrides)).protocol.seed
+    spec = RunSpec(a.scenario, a.controller, a.profile, seed=seed,
+                   overrides=overrides, settings=settings, frames=a.frames, device=a.device,
+                   telemetry_every=a.telemetry_every)
+    if a.no_store:
+        from suite.runner import run
+        _print(run(spec.load(), a.controller, seed=a.seed, frames=a.frames, settings=settings, device=a.device,
+                   progress=not a.json).summary, a.json)
+        return
+    store = RunStore(a.store)
+    reused = store.has(spec) and not a.force
+    stored = store.get(spec, force=a.force, progress=not a.json)
+    _print({**stored.summary, "reused": reused, "run_folder": str(stored.path)}, a.json)
+
+
+def cmd_runs(a):
+    from suite.store import RunStore
+    rows = RunStore(a.store).query(a.scenario_filter, a.controller_filter, a.profile_filter)
+    _print(rows, a.json, lambda rs: "\n".join(
+        [f"{'key':16s} {'scenario':10s} {'profile':7s} {'controller':12s} {'seed':>4s} {'Strehl':>7s} "
+         f"{'rms nm':>7s} {'stable':>6s} {'p50 ms':>7s}"]
+        + [f"{r['key']:16s} {r['scenario']:10s} {r['profile']:7s} {r['controller']:12s} {r['seed']:4d} "
+           f"{r['strehl_h']:7.4f} {r['residual_rms_nm']:7.1f} {str(r['stable']):>6s} {r['latency_ms_p50']:7.3f}"
+           for r in rs] + [f"{len(rs)} runs"]))
+
+
+def cmd_sweep(a):
+    from suite.sweep import expand, parse_seeds, sweep
+    overrides, settings = _split_set(a.set)
+    specs = expand(_names(a.scenarios), _names(a.controllers), parse_seeds(a.seeds), a.profile,
+                   overrides=overrides, settings=settings, frames=a.frames, device=a.device,
+                   telemetry_every=a.telemetry_every)
+    rep = sweep(specs, a.store, jobs=a.jobs, backend=a.backend, address=a.address, force=a.force,
+                progress=not a.json)
+    out = {"runs": len(specs), "computed": len(rep.done), "reused": len(rep.reused), "failed": rep.failed}
+    _print(out, a.json)
+    if rep.failed:
+        from suite.errors import AobenchError
+        raise AobenchError(f"{len(rep.failed)} of {len(specs)} runs failed (listed above)")
+
+
+def _names(items):
+    return [n for item in items for n in item.split(",") if n]
+
+
+def cmd_report(a):
+    from suite import report
+    from suite.store import RunStore
+    store = RunStore(a.store)
+    if a.what == "tables":
+        t = report.make_tables(a.profile, a.out, store, a.jobs, command=f"make tables PROFILE={a.profile}")
+        from suite.report.tables import markdown_table
+        print(markdown_table(t["strehl"]) + "\n\n" + markdown_table(t["claims"]))
+        print(f"wrote {a.out or f'results/tables/{a.profile}'}/")
+    elif a.what in ("figures", *report.FIGURES):
+        figs = list(report.FIGURES) if a.what == "figures" else [a.what]
+        for p in report.make_figures(figs, a.profile, a.out, store, a.jobs):
+            print(f"wrote {p}")
+    elif a.what == "regress":
+        passed, diff = report.regress(a.profile, a.reference, store, a.jobs)
+        print(diff)
+        print(f"regress ({a.profile}): " + ("PASSED" if passed else "FAILED: a metric moved past its tolerance"))
+        return 0 if passed else 1
+    else:  # update-reference
+        out = a.reference or f"results/reference/{a.profile}"
+        report.make_tables(a.profile, out, store, a.jobs, command=f"make update-reference PROFILE={a.profile}")
+        print(f"wrote the references in {out}/")
+    return 0
+
+
+def cmd_telemetry(a):
+    from suite.telemetry import telemetry_summary
+    _print(telemetry_summary(a.file), a.json)
 
 
 def cmd_tune(a):
@@ -104,9 +179,54 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "run":
             sp.add_argument("--seed", type=int, default=None)
             sp.add_argument("--frames", type=int, default=None, help="evaluation frames")
+            sp.add_argument("--force", action="store_true", help="recompute even if the run is stored")
+            sp.add_argument("--no-store", action="store_true", help="run without reading or writing the store")
+            sp.add_argument("--store", default=None, help="run store folder (default $AOBENCH_STORE or results/store)")
+            sp.add_argument("--telemetry-every", type=int, default=1, metavar="N",
+                            help="MCAP arrays every N-th frame (0: no telemetry; default 1)")
         else:
             sp.add_argument("--force", action="store_true", help="re-tune, ignore the cache")
         sp.set_defaults(func=func)
+
+    sp = sub.add_parser("runs", help="list the stored runs")
+    sp.add_argument("--scenario", dest="scenario_filter", default=None)
+    sp.add_argument("--controller", dest="controller_filter", default=None)
+    sp.add_argument("--profile", dest="profile_filter", default=None)
+    sp.add_argument("--store", default=None, help="run store folder (default $AOBENCH_STORE or results/store)")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_runs)
+
+    sp = sub.add_parser("sweep", help="run scenarios × controllers × seeds into the store (parallel)")
+    sp.add_argument("--scenarios", nargs="+", required=True, help="scenario names (space or comma separated)")
+    sp.add_argument("--controllers", nargs="+", required=True, help="controller names")
+    sp.add_argument("--seeds", default="0", help="0-4 or 0,3,7 (default 0)")
+    sp.add_argument("--profile", default=DEFAULT_PROFILE, help="ci | quick | paper (default ci)")
+    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    sp.add_argument("--frames", type=int, default=None, help="evaluation frames")
+    sp.add_argument("--device", default="cpu", help="cpu | cuda")
+    sp.add_argument("--jobs", type=int, default=None, help="parallel runs (default: all cores)")
+    sp.add_argument("--backend", default="local", help="local | dask (default local)")
+    sp.add_argument("--address", default=None, help="Dask scheduler address, e.g. tcp://host:8786")
+    sp.add_argument("--force", action="store_true", help="recompute stored runs")
+    sp.add_argument("--store", default=None, help="run store folder (default $AOBENCH_STORE or results/store)")
+    sp.add_argument("--telemetry-every", type=int, default=1, metavar="N")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_sweep)
+
+    from suite.report import PRODUCTS
+    sp = sub.add_parser("report", help="figures, result tables, regression against the references")
+    sp.add_argument("what", choices=PRODUCTS, metavar="WHAT", help=" | ".join(PRODUCTS))
+    sp.add_argument("--profile", default=DEFAULT_PROFILE, help="ci | quick | paper (default ci)")
+    sp.add_argument("--out", default=None, help="output folder (default results/{figures,tables}/PROFILE)")
+    sp.add_argument("--reference", default=None, help="reference folder (default results/reference/PROFILE)")
+    sp.add_argument("--store", default=None, help="run store folder (default $AOBENCH_STORE or results/store)")
+    sp.add_argument("--jobs", type=int, default=None, help="parallel runs for what is missing (default: all cores)")
+    sp.set_defaults(func=cmd_report)
+
+    sp = sub.add_parser("telemetry", help="summarise a run's MCAP telemetry file")
+    sp.add_argument("file", help="telemetry.mcap (in a run folder: aobench runs)")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_telemetry)
 
     sp = sub.add_parser("controllers", help="list registered controllers")
     sp.add_argument("--json", action="store_true")
@@ -126,14 +246,14 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from suite.errors import AobenchError
     try:
-        args.func(args)
+        rc = args.func(args)
     except AobenchError as e:
         print(f"aobench: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("aobench: interrupted", file=sys.stderr)
         return 130
-    return 0
+    return rc or 0
 
 
 if __name__ == "__main__":

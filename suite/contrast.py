@@ -14,7 +14,7 @@ import math
 import numpy as np
 import torch
 
-__all__ = ["CoronagraphImager", "ContrastAccumulator", "azimuthal_profile", "band_mean"]
+__all__ = ["CoronagraphImager", "ContrastAccumulator", "azimuthal_profile", "band_mean", "separation_map"]
 
 
 class CoronagraphImager:
@@ -48,8 +48,13 @@ class CoronagraphImager:
 
     def radius_map(self) -> np.ndarray:
         """Separation of every pixel of the cropped image, in λ/D."""
-        i = (np.arange(self.size) - self.center) / self.px_per_ld
-        return np.hypot(*np.meshgrid(i, i, indexing="ij"))
+        return separation_map(self.size, self.px_per_ld)
+
+
+def separation_map(size: int, px_per_ld: float = 2.0) -> np.ndarray:
+    """Separation (λ/D) of every pixel of a (size, size) map centred on pixel size // 2."""
+    i = (np.arange(size) - size // 2) / px_per_ld
+    return np.hypot(*np.meshgrid(i, i, indexing="ij"))
 
 
 class ContrastAccumulator:

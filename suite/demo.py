@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 from controllers.base import registry  # noqa: E402
 from scenarios import load_scenario  # noqa: E402
 from .metrics import strehl_per_frame  # noqa: E402
-from .runner import run  # noqa: E402
+from .store import RunSpec, RunStore  # noqa: E402
 
 __all__ = ["demo", "format_table"]
 
@@ -28,11 +28,13 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def demo(scenario: str, profile: str, out: str, seed: int = 0, device: str = "cpu") -> list[dict]:
+def demo(scenario: str, profile: str, out: str, seed: int = 0, device: str = "cpu", store=None) -> list[dict]:
+    """Every registered controller on ``scenario`` through the run store (stored runs are reused)."""
     s = load_scenario(scenario, profile)
     out_dir = Path(out) / f"{scenario}-{profile}"
     out_dir.mkdir(parents=True, exist_ok=True)
-    results = {name: run(s, name, seed=seed, device=device) for name in sorted(registry())}
+    store = store or RunStore()
+    results = {name: store.get(RunSpec(scenario, name, profile, seed, device=device)) for name in sorted(registry())}
     rows = [r.summary for r in results.values()]
     table = format_table(rows)
     print(f"{s.name} ({s.description}), profile {profile}, seed {seed}\n{table}")
@@ -47,8 +49,9 @@ def demo(scenario: str, profile: str, out: str, seed: int = 0, device: str = "cp
     ax0.set_title(f"{s.name}, {profile} profile")
     for n, r in results.items():
         start = r.summary["learning_frames"]
-        t = np.arange(r.residual_rms_m.shape[1] - start) / s.plant.frame_rate_hz
-        ax1.plot(t, strehl_per_frame(r.residual_rms_m[0, start:], s.plant.science_wavelength_m), lw=0.8, label=n)
+        rms = r.frames["residual_rms_m"]
+        t = np.arange(rms.shape[1] - start) / s.plant.frame_rate_hz
+        ax1.plot(t, strehl_per_frame(rms[0, start:], s.plant.science_wavelength_m), lw=0.8, label=n)
     ax1.axvline(s.protocol.transient_frames / s.plant.frame_rate_hz, color="grey", ls=":", lw=1)
     ax1.set_xlabel("time since the loop closed (s); evaluation starts at the dotted line")
     ax1.set_ylabel("per-frame H-band Strehl")

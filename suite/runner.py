@@ -12,7 +12,7 @@ from .calibration import calibrate
 from .contrast import ContrastAccumulator, CoronagraphImager, band_mean
 from .config import Scenario
 from .errors import AobenchError
-from .metrics import find_instability, latency_summary, marechal_strehl
+from .metrics import find_instability, latency_summary, marechal_strehl, strehl_per_frame
 from .plant import Plant
 
 __all__ = ["RunResult", "run", "resolve_device", "resolve_settings"]
@@ -76,7 +76,8 @@ def _sync(device):
 
 def run(scenario: Scenario, controller: str, seed: int | None = None, frames: int | None = None,
         settings: dict | None = None, device: str = "cpu", batch: int = 1,
-        shared_turbulence: bool = False, progress: bool = True, record_actuators=()) -> RunResult:
+        shared_turbulence: bool = False, progress: bool = True, record_actuators=(),
+        telemetry=None) -> RunResult:
     """Run ``controller`` on ``scenario``; frames = learning episodes + transient + evaluation.
 
     Parameters
@@ -85,6 +86,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     settings : controller settings overriding the scenario's ``[controllers.<name>]``.
     batch : independent loops stepped together (a list-valued setting gives one per loop).
     record_actuators : indices of actuators whose commands are kept every frame.
+    telemetry : a :class:`suite.telemetry.TelemetryWriter` fed every frame (None: off).
     """
     dev = resolve_device(device)
     proto = scenario.protocol
@@ -118,7 +120,10 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     diverged = np.full(batch, -1)  # first frame a loop's command was not finite
     bar = tqdm(range(total), desc=f"{scenario.name}/{controller}", unit="frame", delay=2.0,
                disable=None if progress else True, leave=False)
+    phases = {0: "learning" if learn else "transient", learn: "transient", start_eval: "evaluation"}
     for t in bar:
+        if telemetry is not None and t in phases:
+            telemetry.event(t, "phase", phases[t])
         w = plant.measure()
         reward[:, t] = -(w @ recon.T).pow(2).sum(1).cpu().numpy()
         if prev is not None:
@@ -141,6 +146,9 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
             contrast.add(plant.residual_opd())
         if rec is not None:
             rec[t] = plant.dm_command[:, list(record_actuators)].cpu().numpy()
+        if telemetry is not None:
+            telemetry.frame(t, w.cpu().numpy(), v.cpu().numpy(), res[:, t],
+                            strehl_per_frame(res[:, t], scenario.plant.science_wavelength_m), lat[t], reward[:, t])
         prev = (w, v)
         if (t + 1) % proto.episode_frames == 0:
             ep = (t + 1) // proto.episode_frames - 1
@@ -150,6 +158,8 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
                              "strehl_h": marechal_strehl(seg, scenario.plant.science_wavelength_m).tolist(),
                              "reward": reward[:, t + 1 - proto.episode_frames: t + 1].sum(1).tolist(),
                              **stats})
+            if telemetry is not None:
+                telemetry.event(t, "episode_end", ep, **{k: v for k, v in episodes[-1].items() if k != "episode"})
         plant.step()
     bar.close()
 

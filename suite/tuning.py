@@ -9,9 +9,13 @@ from .calibration import cache_dir
 from .config import to_dict
 from .errors import AobenchError
 
-__all__ = ["tune", "tuned_value", "tuning_key"]
+__all__ = ["choose", "tune", "tuned_value", "tuning_key"]
 
-TUNING_VERSION = 2
+TUNING_VERSION = 3
+#: values whose Strehl is within this of the best count as tied; the lowest tied value wins
+#: (a flat optimum next to the stability edge: EOF at 14 % MR diverged on 2 of 3 seeds at
+#: the top of a 0.7–0.8 tie tuned on seed 0)
+TIE_STREHL = 0.002
 
 
 def tuning_key(scenario, controller: str) -> str:
@@ -28,7 +32,8 @@ def tune(scenario, controller: str, device: str = "cpu", progress: bool = True) 
     as one batch on the same turbulence.
 
     Returns {"setting", "grid", "strehl_h", "stable", "best"}; unstable values are
-    skipped (misregistration narrows the stable range). Raises if none is stable.
+    skipped (misregistration narrows the stable range); among values within
+    ``TIE_STREHL`` of the best Strehl the lowest is taken. Raises if none is stable.
     """
     from controllers.base import get_controller
     from .runner import run
@@ -43,12 +48,18 @@ def tune(scenario, controller: str, device: str = "cpu", progress: bool = True) 
     s = result.summary
     strehl = s["strehl_h"] if len(grid) > 1 else [s["strehl_h"]]
     stable = s["stable"] if len(grid) > 1 else [s["stable"]]
-    ok = [i for i in range(len(grid)) if stable[i]]
-    if not ok:
+    if not any(stable):
         raise AobenchError(f"tune {scenario.name}/{controller}: every {cls.tunable} in {grid} is unstable")
-    best = max(ok, key=lambda i: strehl[i])
+    best = choose(grid, strehl, stable)
     return {"setting": cls.tunable, "grid": grid, "strehl_h": strehl, "stable": stable,
             "best": grid[best], "best_strehl_h": strehl[best], "frames": scenario.protocol.tune_frames}
+
+
+def choose(grid, strehl, stable) -> int:
+    """Index of the chosen value: stable, and the lowest within ``TIE_STREHL`` of the best Strehl."""
+    ok = [i for i in range(len(grid)) if stable[i]]
+    top = max(strehl[i] for i in ok)
+    return min((i for i in ok if strehl[i] >= top - TIE_STREHL), key=lambda i: grid[i])
 
 
 def tuned_value(scenario, controller: str, device: str = "cpu", progress: bool = True) -> dict:

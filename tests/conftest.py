@@ -18,8 +18,9 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(scope="session", autouse=True)
 def _isolated_cache(tmp_path_factory):
-    """Each test session calibrates and tunes into its own cache (nothing stale)."""
+    """Each test session calibrates, tunes and stores runs in its own folders (nothing stale)."""
     if "AOBENCH_TEST_CACHE" in os.environ:
         os.environ["AOBENCH_CACHE"] = os.environ["AOBENCH_TEST_CACHE"]
     else:
         os.environ["AOBENCH_CACHE"] = str(tmp_path_factory.mktemp("aobench-cache"))
+    os.environ["AOBENCH_STORE"] = str(tmp_path_factory.mktemp("aobench-store"))

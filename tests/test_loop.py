@@ -122,6 +122,13 @@ def test_tuner_skips_unstable_gains(closed_loop):
         assert r["integrator"]["settings"]["gain"] == t["best"]
 
 
+def test_the_tuner_takes_the_lowest_of_tied_gains_and_never_an_unstable_one():
+    from suite.tuning import choose
+    grid = [0.5, 0.6, 0.7, 0.8, 0.9]
+    assert choose(grid, [0.80, 0.84, 0.843, 0.8435, 0.0], [True, True, True, True, False]) == 2
+    assert choose(grid, [0.80, 0.84, 0.843, 0.85, 0.9], [True, True, True, True, False]) == 3
+
+
 def test_same_seed_same_result_other_seed_differs():
     s = load_scenario("mag9", "ci")
     a = run(s, "integrator", seed=3, frames=200, settings={"gain": 0.4}, progress=False).summary

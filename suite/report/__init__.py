@@ -1,0 +1,54 @@
+"""Reporting: the paper's figures, the result tables and their regression against references.
+
+``plan`` says which runs each product needs, ``tables`` and ``figures`` draw them from the
+run store, ``regress`` compares tables with ``results/reference/<profile>/``.
+"""
+
+from pathlib import Path
+
+from ..errors import AobenchError
+from ..store import RunStore
+from .figures import FIGURE_FILES, draw
+from .plan import FIGURES, ensure, figure_specs, table_specs
+from .regress import compare, format_diff
+from .tables import TABLES, build_tables, read_table, write_tables
+
+__all__ = ["make_figures", "make_tables", "regress", "read_tables", "PRODUCTS"]
+
+PRODUCTS = ("tables", "figures", *FIGURES, "regress", "update-reference")
+
+
+def make_figures(figures, profile: str, out_dir=None, store=None, jobs=None, progress=True) -> list[Path]:
+    """Run what the figures need (only what is missing), then draw them."""
+    store = store or RunStore()
+    out_dir = Path(out_dir or f"results/figures/{profile}")
+    specs = list({sp.key(): sp for f in figures for sp in figure_specs(f, profile)}.values())
+    runs = ensure(specs, store, jobs, progress)
+    return [draw(f, runs, profile, out_dir) for f in figures]
+
+
+def make_tables(profile: str, out_dir=None, store=None, jobs=None, progress=True, command="make tables") -> dict:
+    """Run what the tables need, write ``<out_dir>/*.csv`` and ``summary.md``; the tables."""
+    store = store or RunStore()
+    runs = ensure(table_specs(profile), store, jobs, progress)
+    tables = build_tables(runs)
+    from .tables import check_claims
+    write_tables(tables, out_dir or f"results/tables/{profile}", profile, command)
+    return {**tables, "claims": check_claims(tables)}
+
+
+def read_tables(folder) -> dict:
+    folder = Path(folder)
+    if not (folder / "strehl.csv").exists():
+        raise AobenchError(f"no reference tables in {folder}: make them with `make update-reference`")
+    return {name: read_table(folder / f"{name}.csv") if (folder / f"{name}.csv").stat().st_size else []
+            for name in (*TABLES, "claims")}
+
+
+def regress(profile: str, reference_dir=None, store=None, jobs=None, progress=True) -> tuple[bool, str]:
+    """Re-run what the tables need, compare with the references: (passed, diff table)."""
+    reference = read_tables(reference_dir or f"results/reference/{profile}")
+    new = make_tables(profile, store=store, jobs=jobs, progress=progress, command=f"make regress PROFILE={profile}")
+    rows = compare(reference, new)
+    passed = not any(r["verdict"].startswith("REGRESSED") for r in rows)
+    return passed, format_diff(rows)

@@ -1,0 +1,57 @@
+"""Which runs the tables and each figure need, per profile (seed 0 draws the curves and maps)."""
+
+from ..store import RunSpec, RunStore
+from ..sweep import sweep
+
+__all__ = ["MAGNITUDES", "MISREGISTERED", "FIGURES", "table_specs", "figure_specs", "seeds_for", "ensure"]
+
+MAGNITUDES = {"mag0": 0, "mag9": 9, "mag10": 10}
+MISREGISTERED = {"mag0-mr14": 14, "mag0-mr28": 28}
+SCENARIOS = (*MAGNITUDES, *MISREGISTERED)
+CONTROLLERS = ("integrator", "lqg", "eof", "pets", "theoretical")
+
+#: seeds per profile; PETS costs ~4 min a run at ci on 2 cores, so it gets one seed there,
+#: and the ci tables (what CI's `make regress` re-runs) take it only where the paper's claims need it
+_SEEDS = {"ci": range(3), "quick": range(3), "paper": range(5)}
+_PETS_SEEDS = {"ci": range(1), "quick": range(1), "paper": range(3)}
+_PETS_TABLE_SCENARIOS = {"ci": ("mag0", "mag0-mr28")}
+
+#: figure → (scenarios, controllers); every figure draws whatever of these has a run
+FIGURES = {
+    "fig2": (tuple(MAGNITUDES), CONTROLLERS),
+    "fig3": (("mag0",), CONTROLLERS),
+    "fig4": (tuple(MAGNITUDES), CONTROLLERS),
+    "fig5": (tuple(MAGNITUDES), CONTROLLERS),
+    "fig6": (("mag0", *MISREGISTERED), CONTROLLERS),
+    "fig7": (("mag0", *MISREGISTERED), CONTROLLERS),
+}
+
+
+def seeds_for(controller: str, profile: str) -> range:
+    return (_PETS_SEEDS if controller == "pets" else _SEEDS)[profile]
+
+
+def table_specs(profile: str) -> list[RunSpec]:
+    """Every run of the result tables: scenario × controller × its seeds."""
+    pets_scenarios = _PETS_TABLE_SCENARIOS.get(profile, SCENARIOS)
+    return [RunSpec(s, c, profile, seed) for s in SCENARIOS for c in CONTROLLERS
+            if c != "pets" or s in pets_scenarios for seed in seeds_for(c, profile)]
+
+
+def figure_specs(figure: str, profile: str) -> list[RunSpec]:
+    """fig4 averages the seeds; the curves, time series and maps use seed 0."""
+    scenarios, controllers = FIGURES[figure]
+    return [RunSpec(s, c, profile, seed) for s in scenarios for c in controllers
+            for seed in (seeds_for(c, profile) if figure == "fig4" else (0,))]
+
+
+def ensure(specs: list[RunSpec], store: RunStore, jobs=None, progress=True) -> dict:
+    """Run what is missing (a parallel sweep), then {(scenario, controller): [StoredRun]}."""
+    report = sweep(specs, store.root, jobs=jobs, progress=progress)
+    for label, msg in report.failed:
+        print(f"aobench: run failed, left out of the report: {label}: {msg}")
+    out = {}
+    for sp in specs:
+        if store.has(sp):
+            out.setdefault((sp.scenario, sp.controller), []).append(store.load(sp.key()))
+    return out

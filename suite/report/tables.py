@@ -1,0 +1,226 @@
+"""Result tables (CSV + Markdown) from stored runs, and the paper's claims checked on them.
+
+strehl.csv    scenario, controller, seeds, H-band Strehl mean and 95 % bootstrap interval
+              over seeds, fraction of stable runs
+learning.csv  learners: frames to pass the tuned integrator's mean episode reward, frames
+              to converge (first episode after which every episode's reward stays within
+              10 % of the last episode's, confirmed by at least one later episode),
+              final-episode Strehl
+latency.csv   controller, device: median over runs of the per-run p50 / p99 (ms)
+contrast.csv  scenario, controller: mean raw contrast in the separation bands (λ/D at
+              paper size, scaled by the control radius N_subap/2 for other sizes)
+"""
+
+import csv
+import io
+from pathlib import Path
+
+import numpy as np
+
+from ..runner import CONTRAST_BANDS
+
+__all__ = ["build_tables", "write_tables", "read_table", "markdown_table", "check_claims", "bootstrap_interval",
+           "integrator_episode_reward", "frames_to_pass", "frames_to_converge"]
+
+TABLES = ("strehl", "learning", "latency", "contrast")
+
+
+def bootstrap_interval(values, level: float = 0.95, resamples: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean (a single value gives a zero-width interval)."""
+    v = np.asarray(values, dtype=np.float64)
+    if len(v) < 2:
+        return float(v.mean()), float(v.mean())
+    means = v[np.random.default_rng(seed).integers(0, len(v), (resamples, len(v)))].mean(1)
+    a = (1 - level) / 2
+    return float(np.quantile(means, a)), float(np.quantile(means, 1 - a))
+
+
+def _first(v):
+    return v[0] if isinstance(v, list) else v
+
+
+def integrator_episode_reward(runs) -> float | None:
+    """Mean total reward of the integrator's evaluation episodes (its own runs, all seeds)."""
+    vals = []
+    for r in runs:
+        start = r.summary["learning_frames"] + r.summary["transient_frames"]
+        vals += [_first(e["reward"]) for e in r.learning_curve if e["frames_end"] - _episode_frames(r) >= start]
+    return float(np.mean(vals)) if vals else None
+
+
+def _episode_frames(run) -> int:
+    curve = run.learning_curve
+    return curve[0]["frames_end"] if curve else 1
+
+
+def frames_to_pass(curve: list, target: float) -> int | None:
+    """Frames at the end of the first episode whose total reward beats ``target``."""
+    for e in curve:
+        if _first(e["reward"]) > target:
+            return e["frames_end"]
+    return None
+
+
+def frames_to_converge(curve: list, tolerance: float = 0.10) -> int | None:
+    """Frames at the end of the first episode after which every reward stays within
+    ``tolerance`` of the last episode's; None unless at least one later episode confirms it."""
+    if len(curve) < 2:
+        return None
+    rewards = np.array([_first(e["reward"]) for e in curve])
+    ok = np.abs(rewards - rewards[-1]) <= tolerance * abs(rewards[-1])
+    for i in range(len(curve) - 1):
+        if ok[i:].all():
+            return curve[i]["frames_end"]
+    return None
+
+
+def build_tables(runs: dict) -> dict[str, list[dict]]:
+    """{table name: rows} from {(scenario, controller): [StoredRun]}."""
+    strehl, learning, contrast, latency = [], [], [], {}
+    for (scen, ctrl), rs in sorted(runs.items()):
+        s = np.array([_first(r.summary["strehl_h"]) for r in rs])
+        lo, hi = bootstrap_interval(s)
+        strehl.append({"scenario": scen, "controller": ctrl, "seeds": len(rs), "strehl_mean": round(float(s.mean()), 4),
+                       "strehl_lo": round(lo, 4), "strehl_hi": round(hi, 4),
+                       "stable_fraction": round(float(np.mean([bool(_first(r.summary["stable"])) for r in rs])), 3)})
+        for r in rs:
+            latency.setdefault((ctrl, r.summary["device"]), []).append(
+                (r.summary["latency_ms_p50"], r.summary["latency_ms_p99"]))
+        if "contrast_2_5" in rs[0].summary:
+            contrast.append({"scenario": scen, "controller": ctrl, "seeds": len(rs), **{
+                f"contrast_{b}": float(f"{np.mean([_first(r.summary[f'contrast_{b}']) for r in rs]):.4g}")
+                for b in CONTRAST_BANDS}})
+        curve_runs = [r for r in rs if r.summary.get("learning_curve")]
+        target = integrator_episode_reward(runs.get((scen, "integrator"), []))
+        if curve_runs:
+            passes = [frames_to_pass(r.summary["learning_curve"], target) if target is not None else None
+                      for r in curve_runs]
+            conv = [frames_to_converge(r.summary["learning_curve"]) for r in curve_runs]
+            learning.append({
+                "scenario": scen, "controller": ctrl, "seeds": len(curve_runs),
+                "budget_frames": curve_runs[0].summary["learning_frames"],
+                "frames_to_pass_integrator": _median_or_none(passes),
+                "passed_fraction": round(float(np.mean([p is not None for p in passes])), 3),
+                "frames_to_converge": _median_or_none(conv),
+                "final_episode_strehl": round(float(np.mean([_first(r.summary["learning_curve"][-1]["strehl_h"])
+                                                             for r in curve_runs])), 4)})
+    lat = [{"controller": c, "device": d, "runs": len(v), "latency_ms_p50": round(float(np.median([x[0] for x in v])), 4),
+            "latency_ms_p99": round(float(np.median([x[1] for x in v])), 4)} for (c, d), v in sorted(latency.items())]
+    return {"strehl": strehl, "learning": learning, "latency": lat, "contrast": contrast}
+
+
+def _median_or_none(values):
+    """Median over the runs that reached it, or None (written empty) if any did not."""
+    if not values or any(v is None for v in values):
+        return None
+    return int(np.median(values))
+
+
+def _csv(rows: list[dict]) -> str:
+    if not rows:
+        return ""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def read_table(path) -> list[dict]:
+    """A CSV written by :func:`write_tables`, numbers parsed (empty cells → None)."""
+    def parse(v):
+        if v == "":
+            return None
+        try:
+            return int(v)
+        except ValueError:
+            try:
+                return float(v)
+            except ValueError:
+                return v
+    with open(path, newline="") as f:
+        return [{k: parse(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def write_tables(tables: dict, out_dir, profile: str, command: str) -> list[Path]:
+    """The CSVs, ``claims.csv`` and ``summary.md`` under ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    claims = check_claims(tables)
+    for name, rows in {**tables, "claims": claims}.items():
+        p = out / f"{name}.csv"
+        p.write_text(_csv(rows))
+        paths.append(p)
+    md = [f"# Result tables, `{profile}` profile", "", f"Made by `{command}` from the run store.", ""]
+    for name, rows in {**tables, "claims": claims}.items():
+        md += [f"## {name}", "", markdown_table(rows), ""]
+    p = out / "summary.md"
+    p.write_text("\n".join(md))
+    return [*paths, p]
+
+
+def markdown_table(rows: list[dict]) -> str:
+    if not rows:
+        return "(no runs)"
+    cols = list(rows[0])
+    fmt = lambda v: "—" if v is None else str(v)  # noqa: E731
+    return "\n".join(["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+                     + ["| " + " | ".join(fmt(r[c]) for c in cols) + " |" for r in rows])
+
+
+def _strehl(tables, scen, ctrl):
+    for r in tables["strehl"]:
+        if r["scenario"] == scen and r["controller"] == ctrl:
+            return r["strehl_mean"]
+    return None
+
+
+def _learning(tables, scen, ctrl, key):
+    for r in tables["learning"]:
+        if r["scenario"] == scen and r["controller"] == ctrl:
+            return r[key], r["budget_frames"]
+    return None, None
+
+
+#: how close "close to the theoretical limit" is (H-band Strehl)
+CLOSE_TO_LIMIT = 0.03
+
+
+def check_claims(tables: dict) -> list[dict]:
+    """The paper's claims (SPEC §5) and the suite's own, each: holds | fails | not measured."""
+    out = []
+
+    def claim(name, ok, detail):
+        out.append({"claim": name, "status": "not measured" if ok is None else ("holds" if ok else "fails"),
+                    "detail": detail})
+
+    for scen in ("mag0", "mag9", "mag10"):
+        p, i = _strehl(tables, scen, "pets"), _strehl(tables, scen, "integrator")
+        claim(f"pets beats the integrator at {scen}", None if None in (p, i) else p > i, f"pets {p}, integrator {i}")
+    p, t = _strehl(tables, "mag0", "pets"), _strehl(tables, "mag0", "theoretical")
+    claim("pets is close to the theoretical limit at mag0", None if None in (p, t) else p >= t - CLOSE_TO_LIMIT,
+          f"pets {p}, limit {t}, tolerance {CLOSE_TO_LIMIT}")
+    f, budget = _learning(tables, "mag0", "pets", "frames_to_pass_integrator")
+    claim("pets passes the integrator's reward within about 1600 frames at mag0",
+          None if budget is None else (f is not None and f <= 1600), f"frames to pass {f}, budget {budget}")
+    f, budget = _learning(tables, "mag0", "pets", "frames_to_converge")
+    claim("pets converges by about 4000 frames at mag0",
+          None if budget is None else (f is not None and f <= 4000), f"frames to converge {f}, budget {budget}")
+    p, i = _strehl(tables, "mag0-mr28", "pets"), _strehl(tables, "mag0", "integrator")
+    claim("under 28 % MR pets beats the integrator without MR", None if None in (p, i) else p > i,
+          f"pets at mag0-mr28 {p}, integrator at mag0 {i}")
+    for ctrl in ("lqg", "eof"):
+        for scen in ("mag0", "mag10", "mag0-mr28"):
+            a, i = _strehl(tables, scen, ctrl), _strehl(tables, scen, "integrator")
+            claim(f"{ctrl} beats the integrator at {scen} (suite)", None if None in (a, i) else a > i,
+                  f"{ctrl} {a}, integrator {i}")
+    best = {}
+    for r in tables["strehl"]:
+        best.setdefault(r["scenario"], []).append((r["strehl_mean"], r["controller"]))
+    for scen, vals in sorted(best.items()):
+        top = max(vals)
+        claim(f"the theoretical limit is the best at {scen} (suite)",
+              None if not any(c == "theoretical" for _, c in vals) else top[1] == "theoretical",
+              f"best {top[1]} {top[0]}")
+    return out

@@ -1,0 +1,300 @@
+"""The run store: every run computed once, kept whole, found again through an SQLite index.
+
+A run's key is a hash of (resolved scenario with profile, controller and its settings,
+seed, frames, device, telemetry decimation, code version). Its folder ``<root>/<key>/``:
+
+``config.json``     the resolved scenario, controller, settings overrides, seed, code version
+``summary.json``    the run's summary (what ``aobench run --json`` prints)
+``frames.npz``      per-frame columns: residual_rms_m, open_loop_rms_m, reward (B, T) ;
+                    latency_s (T,) ; command (T, B, 1): the DM command a_t held during frame t
+                    (= the controller's v_{t−2}) of the actuator nearest the pupil centre
+``learning.json``   per-episode learning curve (Strehl, reward, training stats)
+``contrast.npy``    long-exposure raw contrast map (B, M, M), 2 px per λ/D (when on)
+``telemetry.mcap``  MCAP telemetry (suite/telemetry.py; when on)
+
+A run is written into ``.tmp-<host>-<pid>-<key>/`` and renamed into place, so a process
+killed at any moment leaves a complete run or none; a dead writer's temp folder is
+removed the next time the store is opened. ``index.sqlite`` lists the runs and is
+re-synchronised with the folders on open.
+"""
+
+from dataclasses import asdict, dataclass, field
+import functools
+import hashlib
+import inspect
+import json
+import os
+from pathlib import Path
+import shutil
+import socket
+import sqlite3
+import time
+
+import numpy as np
+
+from .errors import AobenchError
+
+__all__ = ["RunSpec", "RunStore", "StoredRun", "code_version", "default_store_root"]
+
+RUN_FORMAT = 1
+_ROOT = Path(__file__).resolve().parent.parent
+_HOST = socket.gethostname().replace("-", "_")
+
+
+#: in-tree sources that do not change a run's numbers (tools around the loop)
+_NOT_IN_RUNS = {"suite/cli.py", "suite/store.py", "suite/sweep.py", "suite/demo.py", "suite/bench.py",
+                "suite/bench_pets.py", "suite/convergence.py", "suite/gym_env.py", "suite/report",
+                "controllers/conformance.py", "controllers/pets/probe.py"}
+
+
+@functools.cache
+def code_version() -> str:
+    """Hash of the in-tree sources that make a run (plant, calibration, runner, metrics,
+    controllers, scenarios); editing one is a new version. Tools in ``_NOT_IN_RUNS`` are left out."""
+    h = hashlib.sha256()
+    for pkg in ("suite", "controllers", "scenarios"):
+        for p in sorted((_ROOT / pkg).rglob("*")):
+            rel = p.relative_to(_ROOT)
+            if any(str(rel) == x or str(rel).startswith(x + "/") for x in _NOT_IN_RUNS):
+                continue
+            if p.suffix in (".py", ".toml") and "__pycache__" not in p.parts:
+                h.update(str(p.relative_to(_ROOT)).encode())
+                h.update(p.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def _controller_source(cls) -> str:
+    """In-tree controllers are covered by :func:`code_version`; a plugin's module is hashed."""
+    mod = inspect.getmodule(cls)
+    if mod is None or Path(inspect.getfile(mod)).resolve().is_relative_to(_ROOT):
+        return "in-tree"
+    return hashlib.sha256(inspect.getsource(mod).encode()).hexdigest()[:12]
+
+
+def default_store_root() -> Path:
+    """``$AOBENCH_STORE`` or ``results/store`` in the working directory."""
+    return Path(os.environ.get("AOBENCH_STORE", "results/store"))
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run: scenario (+ ``--set`` overrides), controller (+ setting overrides), seed.
+
+    ``frames`` overrides the evaluation length; ``telemetry_every`` decimates the MCAP
+    array channels (0 switches telemetry off).
+    """
+
+    scenario: str
+    controller: str
+    profile: str = "ci"
+    seed: int = 0
+    overrides: tuple[str, ...] = ()
+    settings: dict = field(default_factory=dict)
+    frames: int | None = None
+    device: str = "cpu"
+    telemetry_every: int = 1
+
+    def load(self):
+        from scenarios import load_scenario
+        return load_scenario(self.scenario, self.profile, list(self.overrides))
+
+    def config(self) -> dict:
+        """Everything the key hashes, JSON-ready."""
+        from controllers.base import get_controller
+        from .config import to_dict
+        cls = get_controller(self.controller)
+        if self.telemetry_every < 0:
+            raise AobenchError(f"telemetry every = {self.telemetry_every}: must be ≥ 0 (0 = off)")
+        return {"format": RUN_FORMAT, "code_version": code_version(), "controller_source": _controller_source(cls),
+                "scenario": to_dict(self.load()), **{k: v for k, v in asdict(self).items() if k != "scenario"},
+                "scenario_name": self.scenario}
+
+    def key(self) -> str:
+        return hashlib.sha256(json.dumps(self.config(), sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+    def label(self) -> str:
+        return f"{self.scenario}/{self.profile}/{self.controller}/seed {self.seed}"
+
+
+@dataclass
+class StoredRun:
+    """A finished run read back from its folder (arrays loaded on demand)."""
+
+    key: str
+    path: Path
+    summary: dict
+    config: dict
+
+    @functools.cached_property
+    def frames(self) -> dict:
+        with np.load(self.path / "frames.npz") as z:
+            return {k: z[k] for k in z.files}
+
+    @property
+    def learning_curve(self) -> list:
+        p = self.path / "learning.json"
+        return json.loads(p.read_text()) if p.exists() else []
+
+    @property
+    def contrast(self) -> np.ndarray | None:
+        p = self.path / "contrast.npy"
+        return np.load(p) if p.exists() else None
+
+    @property
+    def telemetry_path(self) -> Path | None:
+        p = self.path / "telemetry.mcap"
+        return p if p.exists() else None
+
+
+_COLUMNS = ("key TEXT PRIMARY KEY, scenario TEXT, profile TEXT, controller TEXT, seed INTEGER, "
+            "device TEXT, strehl_h REAL, residual_rms_nm REAL, stable INTEGER, latency_ms_p50 REAL, "
+            "latency_ms_p99 REAL, code_version TEXT, settings TEXT, created REAL")
+
+
+def _central_actuator(calib) -> int:
+    n = calib.n_side
+    r, c = np.divmod(calib.actuator_index, n)
+    return int(np.argmin((r - (n - 1) / 2) ** 2 + (c - (n - 1) / 2) ** 2 + 1e-3 * c))
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class RunStore:
+    """Runs on disk under ``root`` (default :func:`default_store_root`), with an SQLite index."""
+
+    def __init__(self, root=None):
+        self.root = Path(root) if root is not None else default_store_root()
+        self.root.mkdir(parents=True, exist_ok=True)
+        self._clean_dead_temporaries()
+        self.sync_index()
+
+    # -- index -------------------------------------------------------------------------
+    def _db(self) -> sqlite3.Connection:
+        con = sqlite3.connect(self.root / "index.sqlite", timeout=60)
+        con.execute(f"CREATE TABLE IF NOT EXISTS runs ({_COLUMNS})")
+        return con
+
+    def _index_row(self, key: str, summary: dict, created: float) -> tuple:
+        first = lambda v: v[0] if isinstance(v, list) else v  # noqa: E731
+        return (key, summary["scenario"], summary["profile"], summary["controller"], summary["seed"],
+                summary["device"], first(summary["strehl_h"]), first(summary["residual_rms_nm"]),
+                int(bool(first(summary["stable"]))), summary.get("latency_ms_p50"), summary.get("latency_ms_p99"),
+                summary.get("code_version"), json.dumps(summary.get("settings", {})), created)
+
+    def sync_index(self) -> None:
+        """Make the index list exactly the complete run folders."""
+        on_disk = {p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".")}
+        with self._db() as con:
+            indexed = {k for (k,) in con.execute("SELECT key FROM runs")}
+            for key in indexed - on_disk:
+                con.execute("DELETE FROM runs WHERE key = ?", (key,))
+            for key in on_disk - indexed:
+                p = self.root / key
+                con.execute(f"INSERT OR REPLACE INTO runs VALUES ({','.join('?' * 14)})",
+                            self._index_row(key, json.loads((p / "summary.json").read_text()),
+                                            (p / "summary.json").stat().st_mtime))
+        con.close()
+
+    def query(self, scenario=None, controller=None, profile=None) -> list[dict]:
+        """Index rows (dicts), filtered, oldest first."""
+        where, args = [], []
+        for col, val in (("scenario", scenario), ("controller", controller), ("profile", profile)):
+            if val is not None:
+                where.append(f"{col} = ?")
+                args.append(val)
+        sql = "SELECT * FROM runs" + (" WHERE " + " AND ".join(where) if where else "") + " ORDER BY created"
+        con = self._db()
+        con.row_factory = sqlite3.Row
+        rows = [dict(r) for r in con.execute(sql, args)]
+        con.close()
+        for r in rows:
+            r["stable"] = bool(r["stable"])
+            r["settings"] = json.loads(r["settings"])
+        return rows
+
+    # -- runs ----------------------------------------------------------------------------
+    def has(self, spec: RunSpec) -> bool:
+        return (self.root / spec.key()).is_dir()
+
+    def load(self, key: str) -> StoredRun:
+        p = self.root / key
+        if not p.is_dir():
+            raise AobenchError(f"no run {key} in the store {self.root}")
+        return StoredRun(key, p, json.loads((p / "summary.json").read_text()),
+                         json.loads((p / "config.json").read_text()))
+
+    def get(self, spec: RunSpec, force: bool = False, progress: bool = True) -> StoredRun:
+        """The stored run for ``spec``; computed (and stored) if missing or ``force``."""
+        key = spec.key()
+        if not force and (self.root / key).is_dir():
+            return self.load(key)
+        tmp = self.root / f".tmp-{_HOST}-{os.getpid()}-{key}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        try:
+            self._compute(spec, key, tmp, progress)
+            self._publish(tmp, key)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        return self.load(key)
+
+    def _compute(self, spec: RunSpec, key: str, tmp: Path, progress: bool) -> None:
+        from .calibration import calibrate
+        from .runner import run
+        from .telemetry import TelemetryWriter
+        config = spec.config()
+        scenario = spec.load()
+        actuator = _central_actuator(calibrate(scenario))
+        tele = None
+        if spec.telemetry_every:
+            tele = TelemetryWriter(tmp / "telemetry.mcap", scenario.plant.frame_rate_hz, spec.telemetry_every,
+                                   metadata={"scenario": spec.scenario, "profile": spec.profile,
+                                             "controller": spec.controller, "seed": spec.seed, "key": key,
+                                             "every": spec.telemetry_every})
+        try:
+            r = run(scenario, spec.controller, seed=spec.seed, frames=spec.frames, settings=dict(spec.settings),
+                    device=spec.device, progress=progress, record_actuators=(actuator,), telemetry=tele)
+        finally:
+            if tele is not None:
+                tele.close()
+        summary = {**r.summary, "key": key, "code_version": config["code_version"], "recorded_actuator": actuator}
+        np.savez(tmp / "frames.npz", residual_rms_m=r.residual_rms_m, open_loop_rms_m=r.open_loop_rms_m,
+                 reward=r.reward, latency_s=r.latency_s, command=r.commands.astype(np.float32),
+                 recorded_actuator=np.array([actuator]))
+        (tmp / "learning.json").write_text(json.dumps(r.episodes, indent=1))
+        if r.contrast is not None:
+            np.save(tmp / "contrast.npy", r.contrast.astype(np.float32))
+        (tmp / "config.json").write_text(json.dumps(config, indent=1, default=str))
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=1))  # written last
+
+    def _publish(self, tmp: Path, key: str) -> None:
+        final = self.root / key
+        if final.exists():  # --force: move the old run aside, then put the new one in place
+            trash = self.root / f".old-{_HOST}-{os.getpid()}-{key}"
+            os.rename(final, trash)
+            os.rename(tmp, final)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            try:
+                os.rename(tmp, final)
+            except OSError:  # another process finished the same run first: keep theirs
+                if not (final / "summary.json").exists():
+                    raise
+        with self._db() as con:
+            con.execute(f"INSERT OR REPLACE INTO runs VALUES ({','.join('?' * 14)})",
+                        self._index_row(key, json.loads((final / "summary.json").read_text()), time.time()))
+        con.close()
+
+    def _clean_dead_temporaries(self) -> None:
+        for p in self.root.glob(".*-*-*-*"):
+            parts = p.name.split("-")
+            if len(parts) == 4 and parts[1] == _HOST and parts[2].isdigit() and not _pid_alive(int(parts[2])):
+                shutil.rmtree(p, ignore_errors=True)

@@ -1,0 +1,198 @@
+"""Sweeps: scenarios × controllers × seeds through the run store, locally or on Dask.
+
+Stored runs are skipped, so a killed sweep restarted does only what is missing. The
+tuned values the runs need are computed first, once each, so parallel runs do not
+tune the same gain twice. A failed run is reported and does not stop the others.
+
+Backends: ``local`` (a process pool on this machine, default all cores) and ``dask``
+(``distributed``: an existing scheduler at ``address``, or a local cluster). Runs on a
+CUDA device ask Dask for one ``GPU`` resource (start workers with ``--resources GPU=1``).
+"""
+
+from dataclasses import dataclass, field
+import os
+
+from tqdm.auto import tqdm
+
+from .errors import AobenchError
+from .store import RunSpec, RunStore
+
+__all__ = ["SweepReport", "parse_seeds", "expand", "sweep", "BACKENDS"]
+
+BACKENDS = ("local", "dask")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``'0-4'`` → [0, 1, 2, 3, 4]; ``'0,3,7'``; ``'2'``."""
+    out = []
+    try:
+        for part in str(text).split(","):
+            lo, sep, hi = part.strip().partition("-")
+            out.extend(range(int(lo), int(hi) + 1) if sep else [int(lo)])
+    except ValueError:
+        raise AobenchError(f"--seeds {text!r}: expected a range like 0-4 or a list like 0,3,7") from None
+    if not out:
+        raise AobenchError(f"--seeds {text!r}: no seeds")
+    return sorted(set(out))
+
+
+def expand(scenarios, controllers, seeds, profile="ci", **spec_fields) -> list[RunSpec]:
+    """The sweep's runs; names are checked here so a typo fails before anything runs."""
+    from controllers.base import get_controller
+    from scenarios import load_scenario
+    for s in scenarios:
+        load_scenario(s, profile)
+    for c in controllers:
+        get_controller(c)
+    return [RunSpec(s, c, profile, seed, **spec_fields) for s in scenarios for c in controllers for seed in seeds]
+
+
+def _tunings(specs) -> list[tuple]:
+    """Unique (scenario, profile, overrides, controller to tune, device) the runs will ask for."""
+    from controllers.base import get_controller
+    need = []
+    for sp in specs:
+        cls = get_controller(sp.controller)
+        names = ([cls.name] if cls.tunable and cls.tunable not in sp.settings else [])
+        names += [other for key, other in cls.borrowed.items() if key not in sp.settings]
+        for name in names:
+            t = (sp.scenario, sp.profile, sp.overrides, name, sp.device)
+            if t not in need:
+                need.append(t)
+    return need
+
+
+def _threads(jobs: int) -> int:
+    return max(1, (os.cpu_count() or 1) // max(1, jobs))
+
+
+def tune_task(scenario, profile, overrides, controller, device, threads=1) -> str:
+    import torch
+    from scenarios import load_scenario
+    from .tuning import tuned_value
+    torch.set_num_threads(threads)
+    tuned_value(load_scenario(scenario, profile, list(overrides)), controller, device=device, progress=False)
+    return f"{scenario}/{profile}/{controller}"
+
+
+def run_task(spec: RunSpec, store_root: str, force: bool = False, threads: int = 1) -> dict:
+    """One run in a worker; returns its index row."""
+    import torch
+    torch.set_num_threads(threads)
+    store = RunStore(store_root)
+    stored = store.get(spec, force=force, progress=False)
+    s = stored.summary
+    return {"key": stored.key, "label": spec.label(), "strehl_h": s["strehl_h"], "stable": s["stable"]}
+
+
+@dataclass
+class SweepReport:
+    done: list = field(default_factory=list)  # index rows of the runs computed now
+    reused: list = field(default_factory=list)  # labels of runs already stored
+    failed: list = field(default_factory=list)  # (label, error message)
+
+
+_BLAS_THREADS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+class _LocalPool:
+    """Spawned worker processes with ``threads`` BLAS/torch threads each (as Dask's nanny does),
+    so a run gives the same numbers on either backend."""
+
+    def __init__(self, jobs, threads):
+        from concurrent.futures import ProcessPoolExecutor
+        import multiprocessing
+        self._saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
+        os.environ.update({k: str(threads) for k in _BLAS_THREADS})  # workers spawn on demand: keep it set
+        self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+
+    def submit(self, fn, *args, gpu=False):
+        return self.pool.submit(fn, *args)
+
+    def as_completed(self, futures):
+        from concurrent.futures import as_completed
+        return as_completed(futures)
+
+    def close(self):
+        self.pool.shutdown(cancel_futures=True)
+        for k, v in self._saved.items():
+            os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
+
+
+class _DaskPool:
+    def __init__(self, jobs, address):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise AobenchError("--backend dask needs the 'distributed' package: pip install 'aobench[dask]'") from None
+        if address:
+            self.cluster, self.client = None, Client(address)
+        else:
+            import logging
+            self.cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
+                                        resources=_local_gpu_resources(), silence_logs=logging.ERROR)
+            self.client = Client(self.cluster)
+
+    def submit(self, fn, *args, gpu=False):
+        return self.client.submit(fn, *args, pure=False, resources={"GPU": 1} if gpu else None)
+
+    def as_completed(self, futures):
+        from distributed import as_completed
+        return as_completed(futures)
+
+    def close(self):
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def _local_gpu_resources():
+    import torch
+    return {"GPU": 1} if torch.cuda.is_available() else None
+
+
+def _drain(pool, futures: dict, desc: str, progress: bool, on_done, on_fail):
+    bar = tqdm(total=len(futures), desc=desc, unit="run", disable=None if progress else True)
+    for fut in pool.as_completed(list(futures)):
+        label = futures[fut]
+        try:
+            on_done(fut.result())
+        except Exception as e:  # one failed run is reported, the others go on
+            msg = f"{type(e).__name__}: {e}"
+            on_fail(label, msg)
+            bar.write(f"failed: {label}: {msg}")
+        bar.update()
+    bar.close()
+
+
+def sweep(specs: list[RunSpec], store_root=None, jobs: int | None = None, backend: str = "local",
+          address: str | None = None, force: bool = False, progress: bool = True) -> SweepReport:
+    """Run every spec not yet in the store (all of them with ``force``)."""
+    if backend not in BACKENDS:
+        raise AobenchError(f"unknown backend {backend!r}; valid choices: {', '.join(BACKENDS)}")
+    if address and backend != "dask":
+        raise AobenchError("--address needs --backend dask")
+    jobs = jobs or os.cpu_count() or 1
+    if jobs < 1:
+        raise AobenchError(f"--jobs {jobs}: must be ≥ 1")
+    store = RunStore(store_root)
+    report = SweepReport()
+    todo = []
+    for sp in specs:
+        (todo.append(sp) if force or not store.has(sp) else report.reused.append(sp.label()))
+    if not todo:
+        return report
+    threads = _threads(jobs) if backend == "local" or not address else 1
+    pool = _LocalPool(jobs, threads) if backend == "local" else _DaskPool(jobs, address)
+    try:
+        tunings = {pool.submit(tune_task, *t, threads, gpu=t[-1].startswith("cuda")): "tune " + "/".join(t[:2] + t[3:4])
+                   for t in _tunings(todo)}
+        if tunings:
+            _drain(pool, tunings, "tuning", progress, lambda r: None, lambda label, msg: report.failed.append((label, msg)))
+        runs = {pool.submit(run_task, sp, str(store.root), force, threads, gpu=sp.device.startswith("cuda")): sp.label()
+                for sp in todo}
+        _drain(pool, runs, "sweep", progress, report.done.append, lambda label, msg: report.failed.append((label, msg)))
+    finally:
+        pool.close()
+    store.sync_index()
+    return report

@@ -1,0 +1,118 @@
+"""Tables, claims, regression and figures of the reporting layer."""
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from suite.report import read_tables
+from suite.report.figures import FIGURE_FILES, draw
+from suite.report.regress import compare, format_diff
+from suite.report.tables import (bootstrap_interval, build_tables, check_claims, frames_to_converge,
+                                 frames_to_pass, write_tables)
+from suite.store import RunSpec, RunStore
+
+REFERENCE = Path(__file__).resolve().parent.parent / "results" / "reference" / "ci"
+
+
+def test_bootstrap_interval_brackets_the_mean():
+    v = np.random.default_rng(1).normal(0.8, 0.01, 20)
+    lo, hi = bootstrap_interval(v)
+    assert lo < v.mean() < hi and hi - lo == pytest.approx(2 * 1.96 * v.std(ddof=1) / np.sqrt(20), rel=0.3)
+    assert bootstrap_interval([0.5]) == (0.5, 0.5)
+
+
+def test_frames_to_pass_and_to_converge():
+    curve = [{"frames_end": 400 * (i + 1), "reward": [r]} for i, r in enumerate([-9.0, -5.0, -2.2, -2.0, -2.1])]
+    assert frames_to_pass(curve, -3.0) == 1200 and frames_to_pass(curve, -1.0) is None
+    assert frames_to_converge(curve) == 1200  # -2.2 is within 10 % of the last -2.1
+    assert frames_to_converge(curve[:3]) is None  # only the last episode itself is "converged"
+
+
+def _tables():
+    strehl = [{"scenario": s, "controller": c, "seeds": 3, "strehl_mean": m, "strehl_lo": m - 0.005,
+               "strehl_hi": m + 0.005, "stable_fraction": 1.0}
+              for s in ("mag0", "mag9", "mag10", "mag0-mr28")
+              for c, m in (("integrator", 0.80), ("lqg", 0.82), ("eof", 0.83), ("pets", 0.5), ("theoretical", 0.86))]
+    contrast = [{"scenario": "mag0", "controller": "integrator", "seeds": 3, "contrast_2_5": 1e-3,
+                 "contrast_5_8": 5e-4, "contrast_8_11": 4e-4, "contrast_12_15": 3e-4}]
+    learning = [{"scenario": "mag0", "controller": "pets", "seeds": 1, "budget_frames": 1600,
+                 "frames_to_pass_integrator": None, "passed_fraction": 0.0, "frames_to_converge": 1400,
+                 "final_episode_strehl": 0.1}]
+    t = {"strehl": strehl, "learning": learning, "latency": [], "contrast": contrast}
+    t["claims"] = check_claims(t)
+    return t
+
+
+def test_claims_are_checked_honestly():
+    claims = {c["claim"]: c["status"] for c in _tables()["claims"]}
+    assert claims["pets beats the integrator at mag0"] == "fails"
+    assert claims["pets passes the integrator's reward within about 1600 frames at mag0"] == "fails"
+    assert claims["pets converges by about 4000 frames at mag0"] == "holds"
+    assert claims["lqg beats the integrator at mag0 (suite)"] == "holds"
+    assert claims["the theoretical limit is the best at mag9 (suite)"] == "holds"
+
+
+def test_compare_passes_on_itself_and_catches_changes():
+    ref = _tables()
+    assert all(r["verdict"] in ("ok", "not reproduced") for r in compare(ref, ref))
+    new = copy.deepcopy(ref)
+    row = next(r for r in new["strehl"] if (r["scenario"], r["controller"]) == ("mag0", "lqg"))
+    row["strehl_mean"] = 0.79  # below the integrator: the number and the claim both regress
+    new["claims"] = check_claims(new)
+    new["contrast"][0]["contrast_8_11"] = 4e-3  # ten times brighter
+    bad = {r["what"]: r["verdict"] for r in compare(ref, new) if r["verdict"] != "ok"}
+    assert bad["Strehl mag0/lqg"] == "REGRESSED"
+    assert bad["claim: lqg beats the integrator at mag0 (suite)"] == "REGRESSED"
+    assert bad["contrast 8–11 λ/D mag0/integrator"] == "REGRESSED"
+    assert bad["claim: pets beats the integrator at mag0"] == "not reproduced"
+    text = format_diff(compare(ref, new))
+    assert text.splitlines()[2].startswith("REGRESSED")
+    del new["strehl"][0]
+    assert compare(ref, new)[0]["verdict"] == "REGRESSED (missing)"
+
+
+def test_tables_round_trip_through_csv(tmp_path):
+    t = _tables()
+    write_tables({k: v for k, v in t.items() if k != "claims"}, tmp_path, "ci", "test")
+    back = read_tables(tmp_path)
+    assert back["strehl"] == t["strehl"] and back["claims"] == t["claims"]
+    assert back["learning"][0]["frames_to_pass_integrator"] is None
+    assert (tmp_path / "summary.md").read_text().startswith("# Result tables, `ci` profile")
+
+
+def test_regress_catches_the_integrator_at_half_its_tuned_gain(tmp_path):
+    """The committed ci references against real runs of a deliberately degraded integrator."""
+    from scenarios import load_scenario
+    from suite.tuning import tuned_value
+    reference = read_tables(REFERENCE)
+    gain = tuned_value(load_scenario("mag0", "ci"), "integrator", progress=False)["best"]
+    store = RunStore(tmp_path)
+    ref_row = next(r for r in reference["strehl"] if (r["scenario"], r["controller"]) == ("mag0", "integrator"))
+    runs = {("mag0", "integrator"): [store.get(RunSpec("mag0", "integrator", "ci", seed, settings={"gain": gain / 2}),
+                                               progress=False) for seed in range(ref_row["seeds"])]}
+    new = copy.deepcopy(reference)
+    new["strehl"] = [r for r in reference["strehl"] if (r["scenario"], r["controller"]) != ("mag0", "integrator")]
+    new["strehl"] += build_tables(runs)["strehl"]
+    verdicts = {r["what"]: r["verdict"] for r in compare(reference, new)}
+    assert verdicts["Strehl mag0/integrator"] == "REGRESSED"
+
+
+@pytest.fixture(scope="module")
+def short_runs(tmp_path_factory):
+    """Short real runs: enough for every figure to have something to draw."""
+    store = RunStore(tmp_path_factory.mktemp("figstore"))
+    over = ("protocol.episodes=2", "protocol.episode_frames=50")
+    runs = {}
+    for scen in ("mag0", "mag9", "mag10", "mag0-mr14", "mag0-mr28"):
+        for ctrl, settings in (("integrator", {"gain": 0.4}), ("eof", {"gain": 0.5, "integrator_gain": 0.4}),
+                               ("theoretical", {})):
+            runs[(scen, ctrl)] = [store.get(RunSpec(scen, ctrl, "ci", 0, over, settings, frames=60), progress=False)]
+    return runs
+
+
+@pytest.mark.parametrize("figure", sorted(FIGURE_FILES))
+def test_every_figure_draws(figure, short_runs, tmp_path):
+    path = draw(figure, short_runs, "ci", tmp_path)
+    assert path.name == FIGURE_FILES[figure] and path.stat().st_size > 20_000

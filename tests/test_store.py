@@ -1,0 +1,102 @@
+"""The run store: computed once, recomputed on --force, atomic, indexed."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import suite.runner
+from suite.errors import AobenchError
+from suite.store import RunSpec, RunStore
+
+SPEC = RunSpec("mag0", "integrator", "ci", seed=0, settings={"gain": 0.4}, frames=60)
+
+
+@pytest.fixture
+def counted(monkeypatch):
+    """Counts the runner's calls (the store imports it at call time)."""
+    calls = []
+    real = suite.runner.run
+
+    def run(*args, **kw):
+        calls.append(args)
+        return real(*args, **kw)
+
+    monkeypatch.setattr(suite.runner, "run", run)
+    return calls
+
+
+def test_the_same_run_twice_computes_once_and_force_recomputes(tmp_path, counted):
+    store = RunStore(tmp_path)
+    first = store.get(SPEC, progress=False)
+    again = store.get(SPEC, progress=False)
+    assert len(counted) == 1 and again.summary == first.summary
+    forced = store.get(SPEC, force=True, progress=False)
+    assert len(counted) == 2 and forced.key == first.key
+    assert [r["key"] for r in store.query()] == [first.key]
+
+
+def test_the_key_follows_what_changes_the_run():
+    keys = {SPEC.key(), RunSpec("mag0", "integrator", "ci", seed=1, settings={"gain": 0.4}, frames=60).key(),
+            RunSpec("mag0", "integrator", "ci", seed=0, settings={"gain": 0.5}, frames=60).key(),
+            RunSpec("mag9", "integrator", "ci", seed=0, settings={"gain": 0.4}, frames=60).key(),
+            RunSpec("mag0", "integrator", "ci", seed=0, settings={"gain": 0.4}, frames=61).key()}
+    assert len(keys) == 5
+    assert SPEC.key() == RunSpec("mag0", "integrator", "ci", 0, (), {"gain": 0.4}, 60).key()
+
+
+def test_a_run_folder_holds_every_part(tmp_path):
+    r = RunStore(tmp_path).get(SPEC, progress=False)
+    names = {p.name for p in r.path.iterdir()}
+    assert names == {"config.json", "summary.json", "frames.npz", "learning.json", "contrast.npy", "telemetry.mcap"}
+    total = 60 + 100  # evaluation + transient
+    assert r.frames["residual_rms_m"].shape == (1, total) and r.frames["command"].shape == (total, 1, 1)
+    assert r.config["seed"] == 0 and r.config["settings"] == {"gain": 0.4}
+    # the Strehl in the summary is the Maréchal value of the stored per-frame residual
+    rms = r.frames["residual_rms_m"][0, 100:]
+    assert r.summary["strehl_h"] == pytest.approx(np.exp(-(2 * np.pi / 1.65e-6) ** 2 * np.mean(rms ** 2)), abs=1e-5)
+
+
+def test_a_failed_run_leaves_nothing(tmp_path, monkeypatch):
+    def broken(*a, **k):
+        raise RuntimeError("killed")
+    monkeypatch.setattr(suite.runner, "run", broken)
+    store = RunStore(tmp_path)
+    with pytest.raises(RuntimeError):
+        store.get(SPEC, progress=False)
+    assert [p.name for p in tmp_path.iterdir()] == ["index.sqlite"] and store.query() == []
+
+
+def test_the_index_follows_the_folders_and_dead_temporaries_go(tmp_path):
+    from suite.store import _HOST
+    store = RunStore(tmp_path)
+    r = store.get(SPEC, progress=False)
+    dead = tmp_path / f".tmp-{_HOST}-999999999-0123456789abcdef"
+    dead.mkdir()
+    (dead / "frames.npz").write_bytes(b"half a file")
+    import shutil
+    shutil.rmtree(r.path)
+    store = RunStore(tmp_path)
+    assert not dead.exists() and store.query() == []
+
+
+def test_runs_cli_lists_and_filters(tmp_path):
+    RunStore(tmp_path).get(SPEC, progress=False)
+
+    def runs(*args):
+        out = subprocess.run([sys.executable, "-m", "suite.cli", "runs", "--store", str(tmp_path), *args],
+                             capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+        return out.stdout
+
+    rows = json.loads(runs("--json"))
+    assert [(r["scenario"], r["controller"], r["seed"]) for r in rows] == [("mag0", "integrator", 0)]
+    assert json.loads(runs("--controller", "lqg", "--json")) == []
+    assert "1 runs" in runs("--scenario", "mag0")
+
+
+def test_load_of_a_missing_run_is_a_clear_error(tmp_path):
+    with pytest.raises(AobenchError, match="no run deadbeef in the store"):
+        RunStore(tmp_path).load("deadbeef")
