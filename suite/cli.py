@@ -113,9 +113,7 @@ def cmd_report(a):
         print(f"regress ({a.profile}): " + ("PASSED" if passed else "FAILED: a metric moved past its tolerance"))
         return 0 if passed else 1
     else:  # update-reference
-        out = a.reference or f"results/reference/{a.profile}"
-        report.make_tables(a.profile, out, store, a.jobs, command=f"make update-reference PROFILE={a.profile}")
-        print(f"wrote the references in {out}/")
+        print(f"wrote the references in {report.update_reference(a.profile, a.reference, store, a.jobs)}/")
     return 0
 
 

@@ -62,6 +62,12 @@ def _tunings(specs) -> list[tuple]:
     return need
 
 
+def _cost_rank(spec: RunSpec) -> int:
+    """0 for PETS (minutes a run), 1 for the other learners, 2 for the rest."""
+    from controllers.base import get_controller
+    return 0 if spec.controller == "pets" else (1 if get_controller(spec.controller).learns else 2)
+
+
 def _threads(jobs: int) -> int:
     return max(1, (os.cpu_count() or 1) // max(1, jobs))
 
@@ -182,6 +188,7 @@ def sweep(specs: list[RunSpec], store_root=None, jobs: int | None = None, backen
         (todo.append(sp) if force or not store.has(sp) else report.reused.append(sp.label()))
     if not todo:
         return report
+    todo.sort(key=_cost_rank)  # longest first, so the short runs fill in around them
     threads = _threads(jobs) if backend == "local" or not address else 1
     pool = _LocalPool(jobs, threads) if backend == "local" else _DaskPool(jobs, address)
     try:

@@ -106,3 +106,13 @@ def test_a_model_without_the_action_input_keeps_its_weights_at_zero():
     train_ensemble(model, x, y, GRID.mask, epochs=2, batch_size=64, lr=3e-3, generator=torch.Generator().manual_seed(0))
     assert float(model.conv1.weight[:, -1].abs().max()) == 0.0
     assert float(model.conv1.weight[:, :-1].abs().max()) > 0.0
+
+
+def test_the_reward_is_quadratic_for_small_dm_errors_and_not_monotone_for_large_ones():
+    """−‖C·w‖² for a static control-space DM error of rms a (no turbulence): −n_act·a² within
+    25 % up to 300 nm; past ~2 µm the SH spots leave their 10-pixel field and the reward gets
+    *better* again, so a 10 µm error scores above a 1 µm one. PETS maximises this reward."""
+    from controllers.pets.probe import reward_curve
+    rows = {r["command_rms_nm"]: r for r in reward_curve((10, 100, 300, 1000, 10000))}
+    assert all(0.9 < rows[a]["reward_over_linear"] < 1.25 for a in (10, 100, 300))
+    assert rows[10000]["reward_um2"] > rows[1000]["reward_um2"]

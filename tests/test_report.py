@@ -69,8 +69,9 @@ def test_compare_passes_on_itself_and_catches_changes():
     assert bad["claim: pets beats the integrator at mag0"] == "not reproduced"
     text = format_diff(compare(ref, new))
     assert text.splitlines()[2].startswith("REGRESSED")
-    del new["strehl"][0]
-    assert compare(ref, new)[0]["verdict"] == "REGRESSED (missing)"
+    gone = new["strehl"].pop(0)
+    verdicts = {r["what"]: r["verdict"] for r in compare(ref, new)}
+    assert verdicts[f"Strehl {gone['scenario']}/{gone['controller']}"] == "REGRESSED (missing)"
 
 
 def test_tables_round_trip_through_csv(tmp_path):

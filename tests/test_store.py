@@ -1,8 +1,6 @@
 """The run store: computed once, recomputed on --force, atomic, indexed."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -82,14 +80,14 @@ def test_the_index_follows_the_folders_and_dead_temporaries_go(tmp_path):
     assert not dead.exists() and store.query() == []
 
 
-def test_runs_cli_lists_and_filters(tmp_path):
+def test_runs_cli_lists_and_filters(tmp_path, capsys):
+    from suite.cli import main
     RunStore(tmp_path).get(SPEC, progress=False)
 
     def runs(*args):
-        out = subprocess.run([sys.executable, "-m", "suite.cli", "runs", "--store", str(tmp_path), *args],
-                             capture_output=True, text=True)
-        assert out.returncode == 0, out.stderr
-        return out.stdout
+        capsys.readouterr()
+        assert main(["runs", "--store", str(tmp_path), *args]) == 0
+        return capsys.readouterr().out
 
     rows = json.loads(runs("--json"))
     assert [(r["scenario"], r["controller"], r["seed"]) for r in rows] == [("mag0", "integrator", 0)]

@@ -1,8 +1,5 @@
 """MCAP telemetry: what is written reads back exactly."""
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
@@ -54,15 +51,16 @@ def test_telemetry_can_be_switched_off(tmp_path):
     assert RunStore(tmp_path).get(spec, progress=False).telemetry_path is None
 
 
-def test_cli_summary_and_a_bad_file(tmp_path):
+def test_cli_summary_and_a_bad_file(tmp_path, capsys):
+    from suite.cli import main
     spec = RunSpec("mag0", "integrator", "ci", settings={"gain": 0.4}, frames=20)
     path = RunStore(tmp_path).get(spec, progress=False).telemetry_path
-    out = subprocess.run([sys.executable, "-m", "suite.cli", "telemetry", str(path)], capture_output=True, text=True)
-    assert out.returncode == 0 and "/wfs/slopes" in out.stdout and "mean_residual_rms_nm" in out.stdout
+    assert main(["telemetry", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "/wfs/slopes" in out and "mean_residual_rms_nm" in out
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"not mcap")
     with pytest.raises(AobenchError, match="not a readable MCAP file"):
         read_telemetry(bad)
-    out = subprocess.run([sys.executable, "-m", "suite.cli", "telemetry", str(tmp_path / "none.mcap")],
-                         capture_output=True, text=True)
-    assert out.returncode == 2 and "does not exist" in out.stderr
+    assert main(["telemetry", str(tmp_path / "none.mcap")]) == 2
+    assert "does not exist" in capsys.readouterr().err

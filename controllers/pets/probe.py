@@ -1,10 +1,16 @@
-"""``python -m controllers.pets.probe``: what the trained ensemble learned about the commands.
+"""``python -m controllers.pets.probe [--reward]``: what PETS learns from, and what it learned.
 
-Runs one first episode (ci, mag0, seed 0) for each exploration choice, trains the
+Default: runs one first episode (ci, mag0, seed 0) for each exploration choice, trains the
 ensemble as PETS does, and measures the response of the predicted r̂_{t+1} to a
 control-space perturbation of v_{t−1} (physically C·D ≈ 1) and of the action a_t
 (physically 0: the 2-frame delay), each the projection of Δr̂ on the perturbation.
+
+``--reward``: the paper's reward −‖C·w‖² for a static control-space DM shape of rms a on
+a turbulence-free ci plant, against the linear-regime value −n_act·a² (C·D·a = a): where
+the SH spots leave their field the reward stops growing with the error.
 """
+
+import argparse
 
 import torch
 
@@ -35,7 +41,33 @@ def response(ctrl: PETS, channel: int, samples: int = 50, amplitude: float = 0.3
     return [round(float(g), 3) for g in gain.mean(0)]
 
 
+def reward_curve(amplitudes_nm=(10, 30, 100, 300, 1000, 2000, 3000, 5000, 10000)) -> list[dict]:
+    """Rows {command rms nm, residual OPD rms nm, reward µm², reward / linear-regime reward}."""
+    s = load_scenario("mag0", "ci", ["plant.atmosphere.r0_m=1000.0"])  # (almost) no turbulence
+    calib = calibrate(s)
+    recon, proj = calib.tensor("reconstructor"), calib.tensor("projector")
+    shape = torch.randn(1, calib.n_actuators, generator=torch.Generator().manual_seed(3)) @ proj.T
+    shape = shape / shape.pow(2).mean().sqrt()
+    rows = []
+    for a in amplitudes_nm:
+        plant = Plant(s.plant, seed=0)
+        plant.apply_now(shape * a * 1e-9)
+        reward = -float((plant.measure() @ recon.T).pow(2).sum())
+        linear = -calib.n_actuators * (a * 1e-9) ** 2
+        rows.append({"command_rms_nm": a, "residual_rms_nm": round(float(plant.rms(plant.residual_opd())) * 1e9, 1),
+                     "reward_um2": round(reward * 1e12, 4), "reward_over_linear": round(reward / linear, 3)})
+    return rows
+
+
 def main():
+    p = argparse.ArgumentParser(prog="python -m controllers.pets.probe")
+    p.add_argument("--reward", action="store_true", help="the reward vs the size of a static DM error")
+    if p.parse_args().reward:
+        print(f"{'command rms nm':>14s} {'residual rms nm':>15s} {'reward µm²':>11s} {'reward / linear':>15s}")
+        for r in reward_curve():
+            print(f"{r['command_rms_nm']:14d} {r['residual_rms_nm']:15.1f} {r['reward_um2']:11.4f} "
+                  f"{r['reward_over_linear']:15.3f}")
+        return
     s = load_scenario("mag0", "ci")
     calib = calibrate(s)
     print(f"{'first episode':14s} {'explore nm':>10s} {'frames':>6s}  dr/dv_(t-1) per member      dr/da_t per member")

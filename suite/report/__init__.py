@@ -9,11 +9,11 @@ from pathlib import Path
 from ..errors import AobenchError
 from ..store import RunStore
 from .figures import FIGURE_FILES, draw
-from .plan import FIGURES, ensure, figure_specs, table_specs
+from .plan import FIGURES, ensure, figure_specs, regress_specs, table_specs
 from .regress import compare, format_diff
 from .tables import TABLES, build_tables, read_table, write_tables
 
-__all__ = ["make_figures", "make_tables", "regress", "read_tables", "PRODUCTS"]
+__all__ = ["make_figures", "make_tables", "regress", "update_reference", "read_tables", "PRODUCTS"]
 
 PRODUCTS = ("tables", "figures", *FIGURES, "regress", "update-reference")
 
@@ -27,10 +27,12 @@ def make_figures(figures, profile: str, out_dir=None, store=None, jobs=None, pro
     return [draw(f, runs, profile, out_dir) for f in figures]
 
 
-def make_tables(profile: str, out_dir=None, store=None, jobs=None, progress=True, command="make tables") -> dict:
-    """Run what the tables need, write ``<out_dir>/*.csv`` and ``summary.md``; the tables."""
+def make_tables(profile: str, out_dir=None, store=None, jobs=None, progress=True, command="make tables",
+                specs=None) -> dict:
+    """Run what the tables need (``specs``, default :func:`table_specs`), write
+    ``<out_dir>/*.csv`` and ``summary.md``; the tables."""
     store = store or RunStore()
-    runs = ensure(table_specs(profile), store, jobs, progress)
+    runs = ensure(specs if specs is not None else table_specs(profile), store, jobs, progress)
     tables = build_tables(runs)
     from .tables import check_claims
     write_tables(tables, out_dir or f"results/tables/{profile}", profile, command)
@@ -45,10 +47,19 @@ def read_tables(folder) -> dict:
             for name in (*TABLES, "claims")}
 
 
+def update_reference(profile: str, reference_dir=None, store=None, jobs=None, progress=True) -> Path:
+    """Rewrite the references from the runs of :func:`regress_specs` (after an intended change)."""
+    out = Path(reference_dir or f"results/reference/{profile}")
+    make_tables(profile, out, store, jobs, progress, command=f"make update-reference PROFILE={profile}",
+                specs=regress_specs(profile))
+    return out
+
+
 def regress(profile: str, reference_dir=None, store=None, jobs=None, progress=True) -> tuple[bool, str]:
     """Re-run what the tables need, compare with the references: (passed, diff table)."""
     reference = read_tables(reference_dir or f"results/reference/{profile}")
-    new = make_tables(profile, store=store, jobs=jobs, progress=progress, command=f"make regress PROFILE={profile}")
+    new = make_tables(profile, f"results/tables/{profile}-regress", store, jobs, progress,
+                      command=f"make regress PROFILE={profile}", specs=regress_specs(profile))
     rows = compare(reference, new)
     passed = not any(r["verdict"].startswith("REGRESSED") for r in rows)
     return passed, format_diff(rows)

@@ -3,7 +3,8 @@
 from ..store import RunSpec, RunStore
 from ..sweep import sweep
 
-__all__ = ["MAGNITUDES", "MISREGISTERED", "FIGURES", "table_specs", "figure_specs", "seeds_for", "ensure"]
+__all__ = ["MAGNITUDES", "MISREGISTERED", "FIGURES", "table_specs", "regress_specs", "figure_specs", "seeds_for",
+           "ensure"]
 
 MAGNITUDES = {"mag0": 0, "mag9": 9, "mag10": 10}
 MISREGISTERED = {"mag0-mr14": 14, "mag0-mr28": 28}
@@ -11,10 +12,14 @@ SCENARIOS = (*MAGNITUDES, *MISREGISTERED)
 CONTROLLERS = ("integrator", "lqg", "eof", "pets", "theoretical")
 
 #: seeds per profile; PETS costs ~4 min a run at ci on 2 cores, so it gets one seed there,
-#: and the ci tables (what CI's `make regress` re-runs) take it only where the paper's claims need it
+#: and the ci tables take it only where the paper's claims need it
 _SEEDS = {"ci": range(3), "quick": range(3), "paper": range(5)}
 _PETS_SEEDS = {"ci": range(1), "quick": range(1), "paper": range(3)}
 _PETS_TABLE_SCENARIOS = {"ci": ("mag0", "mag0-mr28")}
+#: what CI's `make regress` re-runs (and `make update-reference` records): the ci tables cut
+#: to fit CI's 30 minutes on 2 cores next to the tests: seeds 0–1, PETS at mag0 only
+REGRESS_SEEDS = range(2)
+REGRESS_PETS_SCENARIOS = ("mag0",)
 
 #: figure → (scenarios, controllers); every figure draws whatever of these has a run
 FIGURES = {
@@ -36,6 +41,12 @@ def table_specs(profile: str) -> list[RunSpec]:
     pets_scenarios = _PETS_TABLE_SCENARIOS.get(profile, SCENARIOS)
     return [RunSpec(s, c, profile, seed) for s in SCENARIOS for c in CONTROLLERS
             if c != "pets" or s in pets_scenarios for seed in seeds_for(c, profile)]
+
+
+def regress_specs(profile: str) -> list[RunSpec]:
+    """The runs behind ``results/reference/<profile>/``: a subset of :func:`table_specs`."""
+    return [sp for sp in table_specs(profile) if sp.seed in REGRESS_SEEDS
+            and (sp.controller != "pets" or sp.scenario in REGRESS_PETS_SCENARIOS)]
 
 
 def figure_specs(figure: str, profile: str) -> list[RunSpec]:
