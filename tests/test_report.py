@@ -32,7 +32,7 @@ def test_frames_to_pass_and_to_converge():
 
 def _tables():
     strehl = [{"scenario": s, "controller": c, "seeds": 3, "strehl_mean": m, "strehl_lo": m - 0.005,
-               "strehl_hi": m + 0.005, "stable_fraction": 1.0}
+               "strehl_hi": m + 0.005, "stable_fraction": 1.0, "reward_per_frame_um2": -1.0}
               for s in ("mag0", "mag9", "mag10", "mag0-mr28")
               for c, m in (("integrator", 0.80), ("lqg", 0.82), ("eof", 0.83), ("pets", 0.5), ("theoretical", 0.86))]
     contrast = [{"scenario": "mag0", "controller": "integrator", "seeds": 3, "contrast_2_5": 1e-3,

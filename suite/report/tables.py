@@ -1,7 +1,7 @@
 """Result tables (CSV + Markdown) from stored runs, and the paper's claims checked on them.
 
 strehl.csv    scenario, controller, seeds, H-band Strehl mean and 95 % bootstrap interval
-              over seeds, fraction of stable runs
+              over seeds, fraction of stable runs, mean evaluation reward −‖C·w‖² per frame (µm²)
 learning.csv  learners: frames to pass the tuned integrator's mean episode reward, frames
               to converge (first episode after which every episode's reward stays within
               10 % of the last episode's, confirmed by at least one later episode),
@@ -48,6 +48,12 @@ def integrator_episode_reward(runs) -> float | None:
     return float(np.mean(vals)) if vals else None
 
 
+def _evaluation_reward(run) -> float:
+    """Mean per-frame reward (m²) of a run's evaluation window (loop 0)."""
+    start = run.summary["learning_frames"] + run.summary["transient_frames"]
+    return float(run.frames["reward"][0, start:].mean())
+
+
 def _episode_frames(run) -> int:
     curve = run.learning_curve
     return curve[0]["frames_end"] if curve else 1
@@ -82,7 +88,8 @@ def build_tables(runs: dict) -> dict[str, list[dict]]:
         lo, hi = bootstrap_interval(s)
         strehl.append({"scenario": scen, "controller": ctrl, "seeds": len(rs), "strehl_mean": round(float(s.mean()), 4),
                        "strehl_lo": round(lo, 4), "strehl_hi": round(hi, 4),
-                       "stable_fraction": round(float(np.mean([bool(_first(r.summary["stable"])) for r in rs])), 3)})
+                       "stable_fraction": round(float(np.mean([bool(_first(r.summary["stable"])) for r in rs])), 3),
+                       "reward_per_frame_um2": round(float(np.mean([_evaluation_reward(r) for r in rs])) * 1e12, 3)})
         for r in rs:
             latency.setdefault((ctrl, r.summary["device"]), []).append(
                 (r.summary["latency_ms_p50"], r.summary["latency_ms_p99"]))
