@@ -15,7 +15,7 @@ import numpy as np  # noqa: E402
 
 from ..contrast import azimuthal_profile, separation_map  # noqa: E402
 from .plan import MAGNITUDES, MISREGISTERED  # noqa: E402
-from .tables import bootstrap_interval, integrator_episode_reward  # noqa: E402
+from .tables import first_loop, bootstrap_interval, integrator_episode_reward  # noqa: E402
 
 __all__ = ["draw", "FIGURE_FILES"]
 
@@ -28,10 +28,6 @@ LEARNERS = ("lqg", "eof", "pets")
 REWARD_UNIT = 1e12  # m² → µm²
 
 
-def _first(v):
-    return v[0] if isinstance(v, list) else v
-
-
 def _learning_panel(ax_s, ax_r, runs, scen, title, baselines):
     """Per-episode Strehl (ax_s) and total reward (ax_r) of the learners, with the
     integrators' means as horizontal lines: baselines = [(label, scenario, style)]."""
@@ -40,7 +36,7 @@ def _learning_panel(ax_s, ax_r, runs, scen, title, baselines):
         rs = runs.get((base_scen, "integrator"), [])
         if not rs:
             continue
-        s = np.mean([_first(r.summary["strehl_h"]) for r in rs])
+        s = np.mean([first_loop(r.summary["strehl_h"]) for r in rs])
         ax_s.axhline(s, color=COLORS["integrator"], ls=style, lw=1.2, label=label)
         rew = integrator_episode_reward(rs)
         if rew is not None:
@@ -55,11 +51,11 @@ def _learning_panel(ax_s, ax_r, runs, scen, title, baselines):
         switch = rs[0].summary.get("switch_frame")
         if switch is not None and switch >= x[-1]:
             # identified on the whole budget: the curve is the integrator's; mark the evaluation Strehl
-            ax_s.plot([x[-1]], [_first(rs[0].summary["strehl_h"])], "*", ms=11, color=COLORS[ctrl],
+            ax_s.plot([x[-1]], [first_loop(rs[0].summary["strehl_h"])], "*", ms=11, color=COLORS[ctrl],
                       label=f"{ctrl} after the switch (evaluation)")
             continue
-        ax_s.plot(x, [_first(e["strehl_h"]) for e in curve], "o-", color=COLORS[ctrl], ms=3, label=ctrl)
-        ax_r.plot(x, [_first(e["reward"]) * REWARD_UNIT for e in curve], "o-", color=COLORS[ctrl], ms=3, label=ctrl)
+        ax_s.plot(x, [first_loop(e["strehl_h"]) for e in curve], "o-", color=COLORS[ctrl], ms=3, label=ctrl)
+        ax_r.plot(x, [first_loop(e["reward"]) * REWARD_UNIT for e in curve], "o-", color=COLORS[ctrl], ms=3, label=ctrl)
     ax_s.set_title(title)
     ax_s.set_ylabel("episode H-band Strehl")
     ax_s.set_ylim(0, 1)
@@ -121,7 +117,7 @@ def fig4(runs, profile):
         for scen, mag in MAGNITUDES.items():
             rs = runs.get((scen, ctrl), [])
             if rs:
-                s = [_first(r.summary["strehl_h"]) for r in rs]
+                s = [first_loop(r.summary["strehl_h"]) for r in rs]
                 lo, hi = bootstrap_interval(s)
                 pts.append((mag, np.mean(s), np.mean(s) - lo, hi - np.mean(s)))
         if pts:
@@ -144,7 +140,7 @@ def _fig_contrast(runs, scenarios, titles, profile, suptitle):
                              squeeze=False, layout="constrained")
     im = None
     for i, scen in enumerate(scenarios):
-        prof_ax = axes[i, -1]
+        prof_ax, radius = axes[i, -1], None
         for j, ctrl in enumerate(ctrls):
             ax = axes[i, j]
             rs = runs.get((scen, ctrl), [])
@@ -166,7 +162,7 @@ def _fig_contrast(runs, scenarios, titles, profile, suptitle):
             c, p = azimuthal_profile(cmap, r, r_max=half)
             prof_ax.semilogy(c[1:], p[1:], color=COLORS[ctrl], ls="--" if ctrl == "theoretical" else "-", lw=1,
                              label=ctrl)  # the first bin is the coronagraph's dark core
-        if ctrls:
+        if radius is not None:
             prof_ax.axvline(radius, color="grey", ls=":", lw=1, label="control radius")
             prof_ax.set_ylim(1e-7, 2)
         prof_ax.set_xlabel("separation (λ/D)", fontsize=9)

@@ -35,7 +35,8 @@ def bootstrap_interval(values, level: float = 0.95, resamples: int = 2000, seed:
     return float(np.quantile(means, a)), float(np.quantile(means, 1 - a))
 
 
-def _first(v):
+def first_loop(v):
+    """A per-loop summary value (a list for a batch) of loop 0."""
     return v[0] if isinstance(v, list) else v
 
 
@@ -44,7 +45,7 @@ def integrator_episode_reward(runs) -> float | None:
     vals = []
     for r in runs:
         start = r.summary["learning_frames"] + r.summary["transient_frames"]
-        vals += [_first(e["reward"]) for e in r.learning_curve if e["frames_end"] - _episode_frames(r) >= start]
+        vals += [first_loop(e["reward"]) for e in r.learning_curve if e["frames_end"] - _episode_frames(r) >= start]
     return float(np.mean(vals)) if vals else None
 
 
@@ -62,7 +63,7 @@ def _episode_frames(run) -> int:
 def frames_to_pass(curve: list, target: float) -> int | None:
     """Frames at the end of the first episode whose total reward beats ``target``."""
     for e in curve:
-        if _first(e["reward"]) > target:
+        if first_loop(e["reward"]) > target:
             return e["frames_end"]
     return None
 
@@ -72,7 +73,7 @@ def frames_to_converge(curve: list, tolerance: float = 0.10) -> int | None:
     ``tolerance`` of the last episode's; None unless at least one later episode confirms it."""
     if len(curve) < 2:
         return None
-    rewards = np.array([_first(e["reward"]) for e in curve])
+    rewards = np.array([first_loop(e["reward"]) for e in curve])
     ok = np.abs(rewards - rewards[-1]) <= tolerance * abs(rewards[-1])
     for i in range(len(curve) - 1):
         if ok[i:].all():
@@ -84,18 +85,18 @@ def build_tables(runs: dict) -> dict[str, list[dict]]:
     """{table name: rows} from {(scenario, controller): [StoredRun]}."""
     strehl, learning, contrast, latency = [], [], [], {}
     for (scen, ctrl), rs in sorted(runs.items()):
-        s = np.array([_first(r.summary["strehl_h"]) for r in rs])
+        s = np.array([first_loop(r.summary["strehl_h"]) for r in rs])
         lo, hi = bootstrap_interval(s)
         strehl.append({"scenario": scen, "controller": ctrl, "seeds": len(rs), "strehl_mean": round(float(s.mean()), 4),
                        "strehl_lo": round(lo, 4), "strehl_hi": round(hi, 4),
-                       "stable_fraction": round(float(np.mean([bool(_first(r.summary["stable"])) for r in rs])), 3),
+                       "stable_fraction": round(float(np.mean([bool(first_loop(r.summary["stable"])) for r in rs])), 3),
                        "reward_per_frame_um2": round(float(np.mean([_evaluation_reward(r) for r in rs])) * 1e12, 3)})
         for r in rs:
             latency.setdefault((ctrl, r.summary["device"]), []).append(
                 (r.summary["latency_ms_p50"], r.summary["latency_ms_p99"]))
         if "contrast_2_5" in rs[0].summary:
             contrast.append({"scenario": scen, "controller": ctrl, "seeds": len(rs), **{
-                f"contrast_{b}": float(f"{np.mean([_first(r.summary[f'contrast_{b}']) for r in rs]):.4g}")
+                f"contrast_{b}": float(f"{np.mean([first_loop(r.summary[f'contrast_{b}']) for r in rs]):.4g}")
                 for b in CONTRAST_BANDS}})
         curve_runs = [r for r in rs if r.summary.get("learning_curve")]
         target = integrator_episode_reward(runs.get((scen, "integrator"), []))
@@ -109,7 +110,7 @@ def build_tables(runs: dict) -> dict[str, list[dict]]:
                 "frames_to_pass_integrator": _median_or_none(passes),
                 "passed_fraction": round(float(np.mean([p is not None for p in passes])), 3),
                 "frames_to_converge": _median_or_none(conv),
-                "final_episode_strehl": round(float(np.mean([_first(r.summary["learning_curve"][-1]["strehl_h"])
+                "final_episode_strehl": round(float(np.mean([first_loop(r.summary["learning_curve"][-1]["strehl_h"])
                                                              for r in curve_runs])), 4)})
     lat = [{"controller": c, "device": d, "runs": len(v), "latency_ms_p50": round(float(np.median([x[0] for x in v])), 4),
             "latency_ms_p99": round(float(np.median([x[1] for x in v])), 4)} for (c, d), v in sorted(latency.items())]
