@@ -40,7 +40,7 @@ def bench_planner(planner, device: str, particles: int, iterations: int, repeats
             if dev.type == "cuda":
                 torch.cuda.synchronize()
             t0 = time.perf_counter()
-            planner(model, grid, proj, state[:, :4], state[:, 4:], prev, Scales(1.0, 1.0, 1.0), cfg, gen)
+            planner(model, grid, proj, state, prev, Scales(1.0, 1.0, 1.0), cfg, gen)
             if dev.type == "cuda":
                 torch.cuda.synchronize()
             if i:

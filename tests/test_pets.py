@@ -91,9 +91,9 @@ def test_fast_plan_equals_the_reference_plan():
     model = ProbabilisticEnsemble(3)
     state = torch.randn(2, 8, SIDE, SIDE)
     prev = torch.randn(2, SIDE * SIDE) * 0.1
-    for horizon in (2, 3):
-        cfg = CEMSettings(particles=150, elites=15, iterations=3, horizon=horizon)
-        args = (model, GRID, torch.eye(SIDE * SIDE), state[:, :4], state[:, 4:], prev, Scales(1.0, 2.0, 0.5), cfg)
+    for horizon, averaged, propagation in ((2, True, "mean"), (2, False, "common"), (3, True, "particle")):
+        cfg = CEMSettings.for_ensemble(150, 3, 15, 3, horizon, averaged=averaged, propagation=propagation)
+        args = (model, GRID, torch.eye(SIDE * SIDE), state, prev, Scales(1.0, 2.0, 0.5), cfg)
         with torch.inference_mode():
             fast = plan(*args, torch.Generator().manual_seed(3))
             ref = plan_reference(*args, torch.Generator().manual_seed(3))

@@ -35,8 +35,9 @@ class PETS(Controller):
     #: (scenarios/profiles/*.toml, docs/CONTROLLERS.md).
     defaults = {"members": 3, "hidden": 8, "particles": 2000, "elites": 200, "iterations": 20,
                 "horizon": 2, "init_std": 1.0, "epochs": 40, "batch_size": 64, "lr": 1e-3,
-                "window": 8000, "explore_std_m": 30e-9, "first_episode": "random", "integrator_gain": 0.0,
-                "action_input": True}
+                "window": 8000, "explore_std_m": 50e-9, "first_episode": "integrator", "integrator_gain": 0.0,
+                "action_input": True, "propagation": "mean", "predict_change": True, "linear_skip": True,
+                "member_average": True}
 
     def reset(self, calibration, rng, settings, device="cpu", dtype=torch.float32, batch=1):
         super().reset(calibration, rng, settings, device, dtype, batch)
@@ -47,7 +48,8 @@ class PETS(Controller):
         self.P = calibration.tensor("projector", device, dtype)
         self.grid = ActuatorGrid(calibration.actuator_index, calibration.n_side, device, dtype)
         self.cem = CEMSettings.for_ensemble(int(s["particles"]), int(s["members"]), int(s["elites"]),
-                                            int(s["iterations"]), int(s["horizon"]), float(s["init_std"]))
+                                            int(s["iterations"]), int(s["horizon"]), float(s["init_std"]),
+                                            propagation=str(s["propagation"]), averaged=bool(s["member_average"]))
         n_act = calibration.n_actuators
         zero = torch.zeros(batch, n_act, device=device, dtype=dtype)
         self.command, self.action = zero, zero
@@ -81,12 +83,11 @@ class PETS(Controller):
         return self.command
 
     def _plan(self) -> torch.Tensor:
-        sc = self.scales
-        img = self.grid.to_image
-        commands = torch.stack([img(v) for v in self.commands], 1) / sc.command  # v_{t−1} … v_{t−4}
-        residuals = torch.stack([img(r) for r in self.residuals], 1) / sc.residual
+        v = torch.stack(self.commands, 1)  # (B, 4, n_act): v_{t−1} … v_{t−4}
+        r = torch.stack(self.residuals, 1)  # r_t … r_{t−3}
+        state = state_images(self.grid, v, r, self.scales)
         with torch.inference_mode():
-            return plan(self.model, self.grid, self.P, commands, residuals, self.action, sc, self.cem, self.rng)
+            return plan(self.model, self.grid, self.P, state, self.action, self.scales, self.cem, self.rng)
 
     # -- learning ----------------------------------------------------------------
     def _dataset(self):
@@ -100,10 +101,10 @@ class PETS(Controller):
         ress = torch.stack([r[t - i] for i in range(HISTORY)], 2)
         scales = Scales(command=_rms(v), residual=_rms(r), action=_rms(a))
         img = self.grid.to_image
-        x = torch.cat([img(cmds) / scales.command, img(ress) / scales.residual,
-                       img(a).unsqueeze(2) / scales.action], 2)
-        y = img(r[t + 1]) / scales.residual
-        return x.flatten(0, 1), y.flatten(0, 1), scales
+        x = torch.cat([state_images(self.grid, cmds.flatten(0, 1), ress.flatten(0, 1), scales),
+                       img(a.flatten(0, 1)).unsqueeze(1) / scales.action], 1)
+        y = img(r[t + 1] - r[t] if self.settings["predict_change"] else r[t + 1]) / scales.residual
+        return x, y.flatten(0, 1), scales
 
     def end_episode(self, episode: int) -> dict[str, float]:
         t0 = time.perf_counter()
@@ -114,13 +115,26 @@ class PETS(Controller):
         with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else []):
             torch.manual_seed(seed)
             model = ProbabilisticEnsemble(int(self.settings["members"]), hidden=int(self.settings["hidden"]),
-                                          action_input=bool(self.settings["action_input"]))
+                                          action_input=bool(self.settings["action_input"]),
+                                          predicts_change=bool(self.settings["predict_change"]),
+                                          linear_skip=bool(self.settings["linear_skip"]))
         model = model.to(self.device, self.dtype)
         losses = train_ensemble(model, x, y, self.grid.mask, int(self.settings["epochs"]),
                                 int(self.settings["batch_size"]), float(self.settings["lr"]), self.rng)
         self.model, self.scales = model.eval(), scales
         return {"train_loss": round(losses[-1], 5), "train_seconds": round(time.perf_counter() - t0, 3),
                 "train_samples": int(x.shape[0])}
+
+
+def state_images(grid: ActuatorGrid, commands: torch.Tensor, residuals: torch.Tensor, scales: Scales) -> torch.Tensor:
+    """The model's 8 state channels (N, 8, H, W), normalised, from commands (N, 4, n_act) =
+    v_{t−1} … v_{t−4} and residual voltages (N, 4, n_act) = r_t … r_{t−3}: v_{t−1}, the past
+    increments a_{t−1}, a_{t−2}, a_{t−3} (a_{t−i} = v_{t−i} − v_{t−i−1}), then r_t … r_{t−3}.
+    The same information as the four commands, in a basis the network can use: in closed loop
+    successive commands are nearly equal, and what moves the next residual is their difference."""
+    increments = commands[:, :3] - commands[:, 1:]
+    return torch.cat([grid.to_image(commands[:, :1]) / scales.command, grid.to_image(increments) / scales.action,
+                      grid.to_image(residuals) / scales.residual], 1)
 
 
 def _rms(x: torch.Tensor) -> float:

@@ -27,11 +27,16 @@ def _channels_last(x: torch.Tensor) -> torch.Tensor:
 
 class ProbabilisticEnsemble(nn.Module):
     def __init__(self, members: int = 3, in_channels: int = STATE_CHANNELS + 1, hidden: int = 8,
-                 kernel: int = 3, negative_slope: float = 0.01, action_input: bool = True):
+                 kernel: int = 3, negative_slope: float = 0.01, action_input: bool = True,
+                 predicts_change: bool = True, linear_skip: bool = False):
         super().__init__()
+        # linear_skip: one more first-layer map per member that bypasses the hidden layers and
+        # adds to the mean, so a member can represent a linear predictor exactly
+        self.width = hidden + int(linear_skip)
+        self.predicts_change = predicts_change  # the mean is of r_{t+1} − r_t (Chua et al.), else of r_{t+1}
         self.members, self.in_channels, self.hidden, self.pad = members, in_channels, hidden, kernel // 2
         self.slope = negative_slope
-        self.conv1 = nn.Conv2d(members * in_channels, members * hidden, kernel, padding=self.pad, groups=members)
+        self.conv1 = nn.Conv2d(members * in_channels, members * self.width, kernel, padding=self.pad, groups=members)
         self.conv2 = nn.Conv2d(members * hidden, members * hidden, kernel, padding=self.pad, groups=members)
         self.out = nn.Conv2d(members * hidden, members * 2, kernel, padding=self.pad, groups=members)
         self.max_logvar = nn.Parameter(torch.full((members, 1, 1), 0.5))
@@ -50,15 +55,19 @@ class ProbabilisticEnsemble(nn.Module):
         return self.head(self.conv1(_channels_last(x.reshape(n, e * c, h, w))))
 
     def head(self, pre1: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """From the first layer's pre-activation (N, E·hidden, H, W) to mean, log-variance."""
-        hid = F.leaky_relu(self.conv2(F.leaky_relu(pre1, self.slope)), self.slope)
-        o = self.out(hid)
-        n, _, h, w = o.shape
-        o = o.view(n, self.members, 2, h, w)
+        """From the first layer's pre-activation (N, E·width, H, W) to mean, log-variance."""
+        n, _, h, w = pre1.shape
+        pre1 = pre1.view(n, self.members, self.width, h, w)
+        hid = F.leaky_relu(pre1[:, :, :self.hidden], self.slope).reshape(n, self.members * self.hidden, h, w)
+        o = self.out(F.leaky_relu(self.conv2(hid), self.slope)).view(n, self.members, 2, h, w)
         mean, logvar = o[:, :, 0], o[:, :, 1]
-        logvar = self.max_logvar - F.softplus(self.max_logvar - logvar)
-        logvar = self.min_logvar + F.softplus(logvar - self.min_logvar)
-        return mean, logvar
+        if self.width > self.hidden:
+            mean = mean + pre1[:, :, self.hidden]
+        return mean, self._bound(logvar, slice(None))
+
+    def _bound(self, logvar, member):
+        logvar = self.max_logvar[member] - F.softplus(self.max_logvar[member] - logvar)
+        return self.min_logvar[member] + F.softplus(logvar - self.min_logvar[member])
 
     def first_partial(self, x: torch.Tensor, channels, bias: bool = False) -> torch.Tensor:
         """First-layer pre-activation of some input channels only: x (N, E, len(channels), H, W)
@@ -66,8 +75,8 @@ class ProbabilisticEnsemble(nn.Module):
         partition of the channels (plus the bias once)."""
         n, e, c, h, w = x.shape
         k = self.conv1.weight.shape[-2:]
-        weight = self.conv1.weight.view(e, self.hidden, self.in_channels, *k)[:, :, list(channels)]
-        return F.conv2d(_channels_last(x.reshape(n, e * c, h, w)), weight.reshape(e * self.hidden, c, *k),
+        weight = self.conv1.weight.view(e, self.width, self.in_channels, *k)[:, :, list(channels)]
+        return F.conv2d(_channels_last(x.reshape(n, e * c, h, w)), weight.reshape(e * self.width, c, *k),
                         self.conv1.bias if bias else None, padding=self.pad, groups=e)
 
     def member_forward(self, i: int, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -76,9 +85,9 @@ class ProbabilisticEnsemble(nn.Module):
             w = conv.weight[i * c_out:(i + 1) * c_out]
             b = conv.bias[i * c_out:(i + 1) * c_out]
             return w, b
-        h1 = F.leaky_relu(F.conv2d(x, *part(self.conv1, self.hidden), padding=self.pad), self.slope)
+        pre1 = F.conv2d(x, *part(self.conv1, self.width), padding=self.pad)
+        h1 = F.leaky_relu(pre1[:, :self.hidden], self.slope)
         h2 = F.leaky_relu(F.conv2d(h1, *part(self.conv2, self.hidden), padding=self.pad), self.slope)
         o = F.conv2d(h2, *part(self.out, 2), padding=self.pad)
-        logvar = self.max_logvar[i] - F.softplus(self.max_logvar[i] - o[:, 1])
-        logvar = self.min_logvar[i] + F.softplus(logvar - self.min_logvar[i])
-        return o[:, 0], logvar
+        mean = o[:, 0] + pre1[:, self.hidden] if self.width > self.hidden else o[:, 0]
+        return mean, self._bound(o[:, 1], i)

@@ -34,16 +34,30 @@ class CEMSettings:
     horizon: int = 2
     init_std: float = 1.0  # initial sampling std of the action, in units of the action scale
     min_std: float = 1e-3
+    propagation: str = "common"  # how r̂ is drawn from N(μ, σ²): particle, common or mean (see _noise)
+    members: int = 1
+    #: True: each candidate action sequence propagates through every member (E particles) and
+    #: is ranked by their mean reward (Chua et al.'s TS with one particle per member), so
+    #: particles // members candidates; False: every particle is its own candidate through one
+    #: member, which lets CEM pick whichever member is most optimistic.
+    averaged: bool = True
+
+    @property
+    def candidates(self) -> int:
+        return self.particles // self.members if self.averaged else self.particles
 
     @classmethod
-    def for_ensemble(cls, particles: int, members: int, elites: int, *args) -> "CEMSettings":
+    def for_ensemble(cls, particles: int, members: int, elites: int, *args, **kwargs) -> "CEMSettings":
         """Particles rounded up to a multiple of the ensemble size (2000 → 2001 for 3 members),
         so that every member propagates the same number; checked against ``elites``."""
         from suite.errors import ConfigError
-        if not 0 < elites <= particles or members < 1:
-            raise ConfigError(f"controllers.pets: need 0 < elites ({elites}) ≤ particles ({particles}) "
-                              f"and members ≥ 1 ({members})")
-        return cls(-(-particles // members) * members, elites, *args)
+        if members < 1:
+            raise ConfigError(f"controllers.pets: need members ≥ 1 ({members})")
+        cfg = cls(-(-particles // members) * members, elites, *args, members=members, **kwargs)
+        if not 0 < elites <= cfg.candidates:
+            raise ConfigError(f"controllers.pets: need 0 < elites ({elites}) ≤ candidates ({cfg.candidates}: "
+                              f"{particles} particles{' / ' + str(members) + ' members' if cfg.averaged else ''})")
+        return cfg
 
 
 @dataclass(frozen=True)
@@ -73,86 +87,117 @@ def cem(reward_fn, mu: torch.Tensor, cfg: CEMSettings, generator: torch.Generato
     """Cross-entropy maximisation of reward_fn(actions (B, P, T, n)) → (B, P) from mean μ (B, T, n)."""
     std = torch.full_like(mu, cfg.init_std)
     for _ in range(cfg.iterations):
-        actions = _sample(mu, std, cfg.particles, generator, projector)
+        actions = _sample(mu, std, cfg.candidates, generator, projector)
         mu, std = _refit(actions, reward_fn(actions), cfg.elites, cfg.min_std)
     return mu
 
 
-def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tensor, commands: torch.Tensor,
-         residuals: torch.Tensor, previous_action: torch.Tensor, scales: Scales, cfg: CEMSettings,
-         generator: torch.Generator) -> torch.Tensor:
-    """First action a_t (B, n_act) in m of the CEM plan from the normalised state."""
-    b, e = commands.shape[0], model.members
-    n = cfg.particles // e  # particles per member (CEMSettings.for_ensemble makes it exact)
+def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tensor, state: torch.Tensor,
+         previous_action: torch.Tensor, scales: Scales, cfg: CEMSettings, generator: torch.Generator) -> torch.Tensor:
+    """First action a_t (B, n_act) in m of the CEM plan from the normalised state (B, 8, H, W)."""
+    b, e = state.shape[0], model.members
+    n = _particles_per_member(cfg, e)  # CEMSettings.for_ensemble makes it exact
     hw = (grid.n_side, grid.n_side)
     ratio = scales.action / scales.command
     members = lambda x: x.unsqueeze(1).expand(-1, e, *x.shape[1:])  # (B, …) → (B, E, …)
     # layer-1 pre-activations shared by all particles of a loop, per member: (B, E·hid, H, W)
-    shared = [model.first_partial(members(torch.cat([commands, residuals], 1)), range(8), bias=True)]
-    if cfg.horizon > 1:  # step 2: v_t = v_{t−1} + a_t and r̂_{t+1} differ per particle, the rest is shared
-        hist = torch.cat([commands[:, :1], commands[:, :3], torch.zeros_like(residuals[:, :1]), residuals[:, :3]], 1)
+    shared = [model.first_partial(members(state), range(8), bias=True)]
+    if cfg.horizon > 1:  # step 2: channels 0 (v_t), 1 (a_t), 4 (r̂_{t+1}) differ per particle
+        zero = torch.zeros_like(state[:, :1])
+        hist = torch.cat([state[:, :1], zero, state[:, 1:3], zero, state[:, 4:7]], 1)
         shared.append(model.first_partial(members(hist), range(8), bias=True))
 
     def reward_fn(actions):  # (B, P, T, n_act), normalised
-        img = grid.to_image(actions).view(b * n, e, cfg.horizon, *hw)  # particle j → member j mod E
-        noise = _noise(b * n, e, cfg.horizon, hw, generator, actions)
+        img = _layout(grid.to_image(actions), b, n, e, cfg)  # (B·n, E, T, H, W)
+        noise = _noise(b, n, e, cfg.horizon, hw, generator, actions, cfg.propagation)
         reward = torch.zeros(b * n, e, device=actions.device, dtype=actions.dtype)
+        nxt = state[:, 4:5].repeat_interleave(n, 0)  # r_t, the base of a predicted change
         for k in range(cfg.horizon):
             a = img[:, :, k]
             if k == 0:
                 pre = shared[0].repeat_interleave(n, 0) + model.first_partial(a.unsqueeze(2), [8])
             elif k == 1:
-                own = torch.stack([img[:, :, 0] * ratio, nxt, a], dim=2)  # channels 0, 4, 8
-                pre = shared[1].repeat_interleave(n, 0) + model.first_partial(own, [0, 4, 8])
+                own = torch.stack([img[:, :, 0] * ratio, img[:, :, 0], nxt, a], dim=2)
+                pre = shared[1].repeat_interleave(n, 0) + model.first_partial(own, [0, 1, 4, 8])
             else:  # longer horizons: the whole state per particle
-                pre = model.first_partial(torch.cat([cmd, res, a.unsqueeze(2)], 2), range(9), bias=True)
+                pre = model.first_partial(torch.cat([s, a.unsqueeze(2)], 2), range(9), bias=True)
             mean, logvar = model.head(pre)
-            nxt = mean + torch.exp(0.5 * logvar) * noise[k]
+            nxt = _next(mean, logvar, noise[k]) + (nxt if model.predicts_change else 0.0)
             reward -= (nxt * grid.mask).pow(2).sum(dim=(-2, -1))
             if cfg.horizon > 2:
-                cmd, res = _advance(cmd if k else members(commands).repeat_interleave(n, 0),
-                                    res if k else members(residuals).repeat_interleave(n, 0), a, nxt, ratio)
-        return reward.view(b, n * e)
+                s = _advance(s if k else members(state).repeat_interleave(n, 0), a, nxt, ratio)
+        return _rank_reward(reward, b, cfg)
 
     return cem(reward_fn, _initial_mean(previous_action, scales, cfg), cfg, generator, projector)[:, 0] * scales.action
+
+
+def _particles_per_member(cfg, e):
+    if cfg.members != e:
+        raise ValueError(f"CEMSettings for {cfg.members} members, ensemble of {e}: use CEMSettings.for_ensemble")
+    return cfg.particles // e
+
+
+def _layout(img, b, n, e, cfg):
+    """Candidate action images (B, candidates, T, H, W) → one per particle (B·n, E, T, H, W):
+    averaged, candidate i through every member; else particle j through member j mod E."""
+    if cfg.averaged:
+        return img.flatten(0, 1).unsqueeze(1).expand(-1, e, -1, -1, -1)
+    return img.reshape(b * n, e, *img.shape[2:])
+
+
+def _rank_reward(reward, b, cfg):
+    """Per-particle rewards (B·n, E) → per-candidate (B, candidates)."""
+    return reward.mean(1).view(b, -1) if cfg.averaged else reward.view(b, -1)
 
 
 def _initial_mean(previous_action, scales, cfg):
     return (previous_action / scales.action).unsqueeze(1).expand(-1, cfg.horizon, -1).contiguous()
 
 
-def _noise(n, e, horizon, hw, generator, like):
-    return [torch.randn(n, e, *hw, generator=generator, device=like.device, dtype=like.dtype) for _ in range(horizon)]
+def _noise(b, n, e, horizon, hw, generator, like, propagation):
+    """Standard normal draws ε (B·n, E, H, W) per horizon step for r̂ = μ + σ·ε, or None
+    (``mean``: r̂ = μ). ``particle``: one draw per particle (Chua et al.'s trajectory sampling);
+    ``common``: one draw per loop and member shared by its n particles (common random numbers:
+    the particles' rewards then differ by their actions only)."""
+    if propagation == "mean":
+        return [None] * horizon
+    shape = (b, 1 if propagation == "common" else n, e, *hw)
+    return [torch.randn(shape, generator=generator, device=like.device, dtype=like.dtype)
+            .expand(b, n, e, *hw).reshape(b * n, e, *hw) for _ in range(horizon)]
 
 
-def _advance(cmd, res, a, nxt, ratio):
-    """Shift the histories (N, E, 4, H, W): v_t = v_{t−1} + a_t and r̂_{t+1} enter first."""
-    cmd = torch.cat([(cmd[:, :, 0] + a * ratio).unsqueeze(2), cmd[:, :, :3]], 2)
-    return cmd, torch.cat([nxt.unsqueeze(2), res[:, :, :3]], 2)
+def _next(mean, logvar, eps):
+    return mean if eps is None else mean + torch.exp(0.5 * logvar) * eps
 
 
-def plan_reference(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tensor, commands: torch.Tensor,
-                   residuals: torch.Tensor, previous_action: torch.Tensor, scales: Scales, cfg: CEMSettings,
+def _advance(state, a, nxt, ratio):
+    """The state (N, E, 8, H, W) one frame on: v_t = v_{t−1} + a_t, a_t and r̂_{t+1} enter first."""
+    command = (state[:, :, 0] + a * ratio).unsqueeze(2)
+    return torch.cat([command, a.unsqueeze(2), state[:, :, 1:3], nxt.unsqueeze(2), state[:, :, 4:7]], 2)
+
+
+def plan_reference(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tensor, state: torch.Tensor,
+                   previous_action: torch.Tensor, scales: Scales, cfg: CEMSettings,
                    generator: torch.Generator) -> torch.Tensor:
     """The same plan, straightforwardly: every particle's full input through its member, one member at a time."""
-    b, e = commands.shape[0], model.members
-    n = cfg.particles // e
+    b, e = state.shape[0], model.members
+    n = _particles_per_member(cfg, e)
     hw = (grid.n_side, grid.n_side)
     ratio = scales.action / scales.command
 
     def reward_fn(actions):
-        img = grid.to_image(actions).view(b * n, e, cfg.horizon, *hw)
-        noise = _noise(b * n, e, cfg.horizon, hw, generator, actions)
+        img = _layout(grid.to_image(actions), b, n, e, cfg)
+        noise = _noise(b, n, e, cfg.horizon, hw, generator, actions, cfg.propagation)
         reward = torch.zeros(b * n, e, device=actions.device, dtype=actions.dtype)
         for m in range(e):
-            cmd = commands.repeat_interleave(n, 0).unsqueeze(1)
-            res = residuals.repeat_interleave(n, 0).unsqueeze(1)
+            s = state.repeat_interleave(n, 0).unsqueeze(1)
             for k in range(cfg.horizon):
                 a = img[:, m:m + 1, k]
-                mean, logvar = model.member_forward(m, torch.cat([cmd, res, a.unsqueeze(2)], 2)[:, 0])
-                nxt = (mean + torch.exp(0.5 * logvar) * noise[k][:, m]).unsqueeze(1)
+                mean, logvar = model.member_forward(m, torch.cat([s, a.unsqueeze(2)], 2)[:, 0])
+                nxt = _next(mean, logvar, None if noise[k] is None else noise[k][:, m])
+                nxt = (nxt + s[:, 0, 4] if model.predicts_change else nxt).unsqueeze(1)
                 reward[:, m] -= (nxt[:, 0] * grid.mask).pow(2).sum(dim=(-2, -1))
-                cmd, res = _advance(cmd, res, a, nxt, ratio)
-        return reward.view(b, n * e)
+                s = _advance(s, a, nxt, ratio)
+        return _rank_reward(reward, b, cfg)
 
     return cem(reward_fn, _initial_mean(previous_action, scales, cfg), cfg, generator, projector)[:, 0] * scales.action
