@@ -1,11 +1,13 @@
 """PETS parts: ensemble learning, bootstrap, batched = per-member, CEM, projection, fast = reference plan."""
 
 import numpy as np
+import pytest
 import torch
 
 from controllers.pets.grid import ActuatorGrid
 from controllers.pets.model import ProbabilisticEnsemble
-from controllers.pets.planner import CEMSettings, Scales, _sample, cem, plan, plan_reference
+from controllers.pets.controller import state_images
+from controllers.pets.planner import CEMSettings, Scales, _noise, _sample, cem, plan, plan_reference
 from controllers.pets.train import gaussian_nll, train_ensemble
 from scenarios import load_scenario
 from suite.calibration import calibrate
@@ -43,10 +45,11 @@ def test_ensemble_learns_a_linear_gaussian_transition():
     assert float(((mean - yt.unsqueeze(1)) ** 2).mean().sqrt()) < 1.2 * noise
 
 
-def test_bootstrap_members_differ_and_batched_equals_per_member():
+@pytest.mark.parametrize("linear_skip", [False, True])
+def test_bootstrap_members_differ_and_batched_equals_per_member(linear_skip):
     x, y = linear_gaussian(300, 0.3, 2)
     torch.manual_seed(1)
-    model = ProbabilisticEnsemble(3)
+    model = ProbabilisticEnsemble(3, linear_skip=linear_skip)
     train_ensemble(model, x, y, GRID.mask, epochs=5, batch_size=64, lr=3e-3, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         mean, logvar = model(x[:50].unsqueeze(1).expand(-1, 3, -1, -1, -1))
@@ -88,7 +91,7 @@ def test_sampled_actions_lie_in_the_control_space():
 
 def test_fast_plan_equals_the_reference_plan():
     torch.manual_seed(0)
-    model = ProbabilisticEnsemble(3)
+    model = ProbabilisticEnsemble(3, linear_skip=True)
     state = torch.randn(2, 8, SIDE, SIDE)
     prev = torch.randn(2, SIDE * SIDE) * 0.1
     for horizon, averaged, propagation in ((2, True, "mean"), (2, False, "common"), (3, True, "particle")):
@@ -98,6 +101,34 @@ def test_fast_plan_equals_the_reference_plan():
             fast = plan(*args, torch.Generator().manual_seed(3))
             ref = plan_reference(*args, torch.Generator().manual_seed(3))
         torch.testing.assert_close(fast, ref, atol=1e-5, rtol=1e-4)
+
+
+def test_common_noise_is_shared_by_the_particles_of_a_loop_and_member_only():
+    """The planner's draws of r̂ = μ + σε: ``common`` gives the n particles of one loop and
+    member the same ε (their rewards then differ by their actions alone), ``particle`` one ε
+    each, ``mean`` none."""
+    b, n, e, hw = 2, 5, 3, (SIDE, SIDE)
+    like = torch.zeros(1)
+    common = _noise(b, n, e, 1, hw, torch.Generator().manual_seed(0), like, "common")[0].view(b, n, e, *hw)
+    assert torch.equal(common[:, :1].expand_as(common), common)
+    assert (common[0, 0, 0] - common[0, 0, 1]).abs().max() > 0.1 and (common[0, 0] - common[1, 0]).abs().max() > 0.1
+    each = _noise(b, n, e, 1, hw, torch.Generator().manual_seed(0), like, "particle")[0].view(b, n, e, *hw)
+    assert (each[:, 0] - each[:, 1]).abs().max() > 0.1
+    assert _noise(b, n, e, 2, hw, None, like, "mean") == [None, None]
+
+
+def test_state_images_hold_the_last_command_and_its_increments():
+    """Channels: v_{t−1}/s_c, (v_{t−i} − v_{t−i−1})/s_a for i = 1…3, r_t…r_{t−3}/s_r; the four
+    commands are recovered from them, so the state is the paper's, in another basis."""
+    g = torch.Generator().manual_seed(0)
+    v, r = torch.randn(4, 4, SIDE * SIDE, generator=g), torch.randn(4, 4, SIDE * SIDE, generator=g)
+    sc = Scales(command=2.0, residual=3.0, action=0.5)
+    x = state_images(GRID, v, r, sc).flatten(-2)
+    recovered = [x[:, 0] * sc.command]
+    for i in range(1, 4):
+        recovered.append(recovered[-1] - x[:, i] * sc.action)
+    torch.testing.assert_close(torch.stack(recovered, 1), v, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(x[:, 4:] * sc.residual, r, atol=1e-5, rtol=1e-5)
 
 
 def test_a_model_without_the_action_input_keeps_its_weights_at_zero():
