@@ -103,6 +103,27 @@ def test_fast_plan_equals_the_reference_plan():
         torch.testing.assert_close(fast, ref, atol=1e-5, rtol=1e-4)
 
 
+@pytest.mark.parametrize("averaged", [True, False])
+def test_ranking_by_the_member_mean_ignores_an_optimistic_member(averaged):
+    """Member 0 predicts r̂ = a − 1 (optimum a = 1), member 1 predicts r̂ = 0 whatever the
+    action. Ranked by the mean over members, CEM finds a = 1; with each particle its own
+    candidate through one member, member 1's particles win every ranking and CEM learns nothing."""
+    model = ProbabilisticEnsemble(2, predicts_change=False, linear_skip=True)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.zero_()
+        skip = model.hidden  # member 0's skip map is first-layer output channel `hidden`
+        model.conv1.weight[skip, 8, 1, 1] = 1.0
+        model.conv1.bias[skip] = -1.0
+    cfg = CEMSettings.for_ensemble(600, 2, 30, 10, 1, averaged=averaged, propagation="mean")
+    n = SIDE * SIDE
+    with torch.inference_mode():
+        a = plan(model, GRID, torch.eye(n), torch.zeros(1, 8, SIDE, SIDE), torch.zeros(1, n),
+                 Scales(1.0, 1.0, 1.0), cfg, torch.Generator().manual_seed(0))
+    error = float((a - 1.0).abs().mean())
+    assert (error < 0.2) if averaged else (error > 0.5)
+
+
 def test_common_noise_is_shared_by_the_particles_of_a_loop_and_member_only():
     """The planner's draws of r̂ = μ + σε: ``common`` gives the n particles of one loop and
     member the same ε (their rewards then differ by their actions alone), ``particle`` one ε
@@ -147,3 +168,13 @@ def test_the_reward_is_quadratic_for_small_dm_errors_and_not_monotone_for_large_
     rows = {r["command_rms_nm"]: r for r in reward_curve((10, 100, 300, 1000, 10000))}
     assert all(0.9 < rows[a]["reward_over_linear"] < 1.25 for a in (10, 100, 300))
     assert rows[10000]["reward_um2"] > rows[1000]["reward_um2"]
+
+
+def test_the_residual_split_adds_up_and_its_replay_reproduces_the_stored_reward():
+    """Replaying a stored integrator run's commands in a fresh plant gives back its reward
+    (within 3 %), and correctable² + rest² = residual² (orthogonal least-squares split)."""
+    from controllers.pets.probe import residual_split
+    r = residual_split("integrator")
+    assert abs(r["reward_um2"] - r["stored_reward_um2"]) < 0.03 * abs(r["stored_reward_um2"])
+    assert abs(r["correctable_nm"] ** 2 + r["rest_nm"] ** 2 - r["residual_nm"] ** 2) < 0.01 * r["residual_nm"] ** 2
+    assert 0 < r["correctable_nm"] < r["residual_nm"]

@@ -99,7 +99,9 @@ def residual_split(controller: str, scenario: str = "mag0", profile: str = "ci")
         plant.apply(torch.as_tensor(commands[t]))
         plant.step()
     nm = lambda v: round(float(np.sqrt(np.mean(v))) * 1e9, 1)
+    stored = run.frames["reward"][0, summary["learning_frames"] + summary["transient_frames"]:]
     return {"controller": controller, "reward_um2": round(-float(np.mean(reward)) * 1e12, 3),
+            "stored_reward_um2": round(float(np.mean(stored)) * 1e12, 3),
             "residual_nm": nm(total), "correctable_nm": nm(correctable), "rest_nm": nm(rest),
             "strehl_h": summary["strehl_h"]}
 

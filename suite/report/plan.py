@@ -11,7 +11,7 @@ MISREGISTERED = {"mag0-mr14": 14, "mag0-mr28": 28}
 SCENARIOS = (*MAGNITUDES, *MISREGISTERED)
 CONTROLLERS = ("integrator", "lqg", "eof", "pets", "theoretical")
 
-#: seeds per profile; PETS costs ~4 min a run at ci on 2 cores, so it gets one seed there,
+#: seeds per profile; PETS costs ~14 min a run at ci on one core, so it gets one seed there,
 #: and the ci tables take it only where the paper's claims need it
 _SEEDS = {"ci": range(3), "quick": range(3), "paper": range(5)}
 _PETS_SEEDS = {"ci": range(1), "quick": range(1), "paper": range(3)}
