@@ -1,9 +1,11 @@
 """The dynamics model: an ensemble of probabilistic CNNs on the actuator grid.
 
-Each member maps the state images and the action (C_in = 4 commands + 4 residual-voltage
-frames + 1 action = 9 channels, normalised) through two hidden 3×3 convolutions of 8
-maps with LeakyReLU to the mean and log-variance of the next residual-voltage image. All
-members run in one grouped convolution: inputs (N, E, C_in, H, W), outputs (N, E, H, W).
+Each member maps the state images and the action (C_in = 9 channels, normalised: v_{t−1},
+the increments a_{t−1…t−3}, the residual voltages r_t…r_{t−3}, the action a_t; see
+``controller.state_images``) through two hidden 3×3 convolutions of 8 maps with LeakyReLU
+(plus, with ``linear_skip``, one linear map straight to the mean) to the mean of the change
+r_{t+1} − r_t (``predicts_change``; else of r_{t+1}) and its log-variance. All members run
+in one grouped convolution: inputs (N, E, C_in, H, W), outputs (N, E, H, W).
 The log-variance is bounded softly between learned limits (Chua et al. 2018).
 
 The first convolution is linear in its input channels, so the planner evaluates it as a

@@ -1,13 +1,14 @@
 """Cross-entropy-method planning through the ensemble with trajectory sampling.
 
-State (normalised images on the actuator grid): commands (B, 4, H, W) = v_{t−1} … v_{t−4},
-residuals (B, 4, H, W) = r_t … r_{t−3} with r = C·w. An action is a command increment
-a_t (v_t = v_{t−1} + a_t), sampled as a vector (…, n_act), projected onto the control
-space with P, laid out on the grid. Particle j of a loop propagates through member
-j mod E for the whole horizon (particles are i.i.d., so this is a random assignment):
-s_{t+1} ~ N(μ_θ, σ²_θ)(s_t, a_t). Reward −Σ_h ‖r̂_{t+h}‖². The elites
-(highest reward) refit the sampling mean and standard deviation; the final mean's first
-action is returned. Rewards are computed in normalised units (the ranking is the same).
+State (B, 8, H, W), normalised images on the actuator grid (``controller.state_images``):
+v_{t−1}, the increments a_{t−1}, a_{t−2}, a_{t−3}, and r_t … r_{t−3} with r = C·w. An action
+is a command increment a_t (v_t = v_{t−1} + a_t), sampled as a vector (…, n_act), projected
+onto the control space with P, laid out on the grid. Each candidate action sequence
+propagates through every member (``averaged``; else particle j through member j mod E) for
+the whole horizon, r̂_{t+1} from N(μ_θ, σ²_θ)(s_t, a_t) as ``propagation`` says. Reward
+−Σ_h ‖r̂_{t+h}‖², averaged over the members. The elites (highest reward) refit the sampling
+mean and standard deviation; the final mean's first action is returned. Rewards are
+computed in normalised units (the ranking is the same).
 
 ``plan`` is the fast path: all members in one grouped call, the state's part of the
 first convolution computed once per member for every particle, and at the second step
@@ -34,7 +35,7 @@ class CEMSettings:
     horizon: int = 2
     init_std: float = 1.0  # initial sampling std of the action, in units of the action scale
     min_std: float = 1e-3
-    propagation: str = "common"  # how r̂ is drawn from N(μ, σ²): particle, common or mean (see _noise)
+    propagation: str = "mean"  # how r̂ is drawn from N(μ, σ²): particle, common or mean (see _noise)
     members: int = 1
     #: True: each candidate action sequence propagates through every member (E particles) and
     #: is ranked by their mean reward (Chua et al.'s TS with one particle per member), so
@@ -100,7 +101,7 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
     hw = (grid.n_side, grid.n_side)
     ratio = scales.action / scales.command
     members = lambda x: x.unsqueeze(1).expand(-1, e, *x.shape[1:])  # (B, …) → (B, E, …)
-    # layer-1 pre-activations shared by all particles of a loop, per member: (B, E·hid, H, W)
+    # layer-1 pre-activations shared by all particles of a loop, per member: (B, E·width, H, W)
     shared = [model.first_partial(members(state), range(8), bias=True)]
     if cfg.horizon > 1:  # step 2: channels 0 (v_t), 1 (a_t), 4 (r̂_{t+1}) differ per particle
         zero = torch.zeros_like(state[:, :1])
