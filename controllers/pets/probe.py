@@ -81,8 +81,9 @@ def residual_split(controller: str, scenario: str = "mag0", profile: str = "ci")
     plant = Plant(s.plant, seed=0)
     inside = plant.mask.flatten()
     eye = torch.eye(plant.n_actuators)
-    dm = torch.stack([plant.dm.surface(eye[i:i + 1])[0].flatten()[inside] for i in range(plant.n_actuators)], 1)
-    fit = torch.linalg.pinv(dm.double())
+    dm = torch.stack([plant.dm.surface(eye[i:i + 1])[0].flatten()[inside] for i in range(plant.n_actuators)],
+                     1).double()  # influence functions (n_pupil_px, n_act)
+    fit = torch.linalg.pinv(dm)
     recon = calibrate(s).tensor("reconstructor")
     start = commands.shape[0] - summary["frames"] + summary["transient_frames"]
     reward, total, correctable, rest = [], [], [], []
@@ -91,7 +92,7 @@ def residual_split(controller: str, scenario: str = "mag0", profile: str = "ci")
         if t >= start:
             res = plant.residual_opd()[0].flatten()[inside].double()
             res = res - res.mean()
-            part = dm.double() @ (fit @ res)
+            part = dm @ (fit @ res)
             reward.append(float((w @ recon.T).pow(2).sum()))
             total.append(float(res.pow(2).mean()))
             correctable.append(float(part.pow(2).mean()))
