@@ -7,7 +7,7 @@ SCENARIO ?= mag0
 
 FIGURES := fig2 fig3 fig4 fig5 fig6 fig7
 
-.PHONY: setup demo test test-slow bench bench-pets convergence clean figures tables regress \
+.PHONY: setup demo test test-slow bench bench-pets bench-oopao convergence clean figures tables regress \
 	update-reference paper $(FIGURES)
 
 $(VENV)/.installed: pyproject.toml
@@ -33,6 +33,11 @@ bench: setup
 
 bench-pets: setup
 	$(PY) -m suite.bench_pets
+
+# OOPAO 1.0 (an optional extra, installed here only) and this plant, closed loop side by side
+bench-oopao: setup
+	$(PY) -m pip install -q -e '.[oopao]'
+	$(PY) -m suite.bench_oopao
 
 convergence: setup
 	$(PY) -m suite.convergence --profile $(if $(filter ci,$(PROFILE)),quick,$(PROFILE))

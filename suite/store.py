@@ -43,7 +43,7 @@ _HOST = socket.gethostname().replace("-", "_")
 
 #: in-tree sources that do not change a run's numbers (tools around the loop)
 _NOT_IN_RUNS = {"suite/cli.py", "suite/store.py", "suite/sweep.py", "suite/demo.py", "suite/bench.py",
-                "suite/bench_pets.py", "suite/convergence.py", "suite/gym_env.py", "suite/report",
+                "suite/bench_pets.py", "suite/bench_oopao.py", "suite/convergence.py", "suite/gym_env.py", "suite/report",
                 "controllers/conformance.py", "controllers/pets/probe.py"}
 
 

@@ -178,3 +178,42 @@ def test_the_residual_split_adds_up_and_its_replay_reproduces_the_stored_reward(
     assert abs(r["reward_um2"] - r["stored_reward_um2"]) < 0.03 * abs(r["stored_reward_um2"])
     assert abs(r["correctable_nm"] ** 2 + r["rest_nm"] ** 2 - r["residual_nm"] ** 2) < 0.01 * r["residual_nm"] ** 2
     assert 0 < r["correctable_nm"] < r["residual_nm"]
+
+
+def test_the_closed_loop_radius_of_an_integrator_is_the_root_of_its_gain():
+    """z² − z + g = 0 for a_t = −g·r_t with the 2-frame delay: |z| = √g for g > ¼, and the
+    delay-compensated deadbeat a_t = −r_t − a_{t−1} puts every pole at 0."""
+    from controllers.pets.probe import _closed_loop_radius
+    for g in (0.3, 0.6, 0.9, 1.2):
+        k = np.zeros(8)
+        k[4] = -g
+        assert abs(_closed_loop_radius(k) - np.sqrt(g)) < 1e-9
+    k = np.zeros(8)
+    k[[1, 4]] = -1.0
+    assert _closed_loop_radius(k) < 1e-3
+
+
+@pytest.mark.parametrize("response, radius", [(1.0, 0.0), (0.4, np.sqrt(1.5))])
+def test_the_linearised_planner_of_the_exact_delay_model(response, radius):
+    """The exact model r̂_{t+1} − r_t = g·a_{t−1} linearises to one-step and rollout gains g
+    on every KL mode; g = 1 gives a deadbeat loop (radius 0), g = 0.4 makes the planner
+    over-correct by 1/g: poles at |1 − 1/g|^½ = √1.5, a runaway."""
+    from controllers.base import Observation, controller_settings
+    from controllers.pets.controller import PETS
+    from controllers.pets.probe import exact_delay_model, linearised_planner
+    from suite.plant import Plant
+    s = load_scenario("mag0", "ci")
+    ctrl = PETS()
+    ctrl.reset(calibrate(s), torch.Generator().manual_seed(0),
+               controller_settings(PETS, s.controllers.get("pets", {}), {"integrator_gain": 0.5}))
+    plant = Plant(s.plant, seed=0)
+    for t in range(100):
+        plant.apply(ctrl.act(Observation(t, plant.measure())))
+        plant.step()
+    ctrl.model = exact_delay_model(ctrl)
+    with torch.no_grad():
+        ctrl.model.conv1.weight.mul_(response)
+    lin = linearised_planner(ctrl, samples=10)
+    assert np.allclose(lin["one_step"], response, atol=0.02)
+    assert np.allclose(lin["rollout"], response, atol=0.02)
+    assert np.allclose(lin["radius"], radius, atol=0.15)  # a 5-fold root at 0 moves as ε^⅕
