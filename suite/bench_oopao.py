@@ -3,7 +3,8 @@
 Both loops run the same system on the same CPU in this process: 8 m pupil on 184 pixels
 (8 per subaperture), 23 × 23 diffractive Shack-Hartmann (Nyquist, 10 × 10 pixels, photon
 and 5 e⁻ read noise, magnitude 9), 24 × 24 Fried DM (coupling 0.45), three frozen-flow
-layers (r0 = 15 cm), a zonal least-squares reconstructor, integrator gain 0.4, 2-frame delay.
+layers (r0 = 15 cm), integrator gain 0.4, 2-frame delay; each simulator with its own
+reconstructor (this plant's KL modal C; OOPAO the inverse of its zonal interaction matrix).
 OOPAO is an optional extra (``pip install -e '.[oopao]'``, which the make target does);
 it is not needed anywhere else in the suite.
 """

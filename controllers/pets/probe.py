@@ -12,8 +12,10 @@ can correct (least squares on the influence functions) and the rest, next to the
 reward −‖C·w‖²: a loop can score a better reward with a larger correctable error.
 
 ``--modes [--scenario S] [--set controller.K=V …]``: after one first episode on ``S``
-(the scenario's tuned integrator gain), the response ∂r̂_{t+1}/∂a_{t−1} of the trained
-ensemble along every KL mode (physically 1 for all): an under-fitted model has a fraction.
+(the scenario's tuned integrator gain), the trained ensemble and the horizon-2 planner
+linearised along every KL mode: the response ∂r̂_{t+1}/∂a_{t−1} (physically 1; an
+under-fitted model has a fraction), the rollout gain ∂r̂_{t+2}/∂a_t, and the spectral radius
+of the closed loop the planner makes with the plant (≥ 1: the mode runs away).
 
 ``--oracle [--scenario S] [--set …]``: after that first episode, two planned episodes with
 the trained ensemble and two with the exact, noise-free delay physics as the model
@@ -120,13 +122,10 @@ def linearised_planner(ctrl: PETS, samples: int = 50, amplitude: float = 0.3) ->
                 for h, (out, r0) in enumerate(zip(rollout(pert), ref)):
                     proj = float(((out - r0) * dx[k]).sum((-2, -1)).mean() / (dx[k] * dx[k]).sum())
                     d[h, k, c] = proj * sc.residual / unit[c]
-        one = np.array([float(((step(torch.cat([base[:, :1], base[:, 1:2] + dx[k], base[:, 2:]], 1))
-                                - step(base)).mean(1) * dx[k]).sum((-2, -1)).mean() / (dx[k] * dx[k]).sum())
-                        for k in range(n_modes)]) * sc.residual / sc.action
     h1, h2 = d[0, :, 8], d[1, :, 8]
     gain = -(h1[:, None] * d[0, :, :8] + h2[:, None] * d[1, :, :8]) / (h1 ** 2 + h2 ** 2)[:, None]
     radius = np.array([_closed_loop_radius(g) for g in gain])
-    return {"one_step": one, "rollout": h2, "radius": radius}
+    return {"one_step": d[0, :, 1], "rollout": h2, "radius": radius}
 
 
 def _closed_loop_radius(k: np.ndarray) -> float:
