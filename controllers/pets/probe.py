@@ -40,7 +40,7 @@ from suite.plant import Plant
 from suite.metrics import marechal_strehl
 from suite.runner import resolve_settings
 from scenarios import parse_override
-from ..base import Observation, controller_settings
+from ..base import Observation
 from .controller import PETS
 from .model import ProbabilisticEnsemble
 
@@ -65,15 +65,16 @@ def response(ctrl: PETS, channel: int, samples: int = 50, amplitude: float = 0.3
     return [round(float(g), 3) for g in gain.mean(0)]
 
 
-def first_episode(scenario: str, overrides: dict) -> tuple[PETS, Plant, object]:
-    """PETS after its first episode (ci, seed 0) and training: (controller, plant, scenario)."""
+def first_episode(scenario: str, overrides: dict, frames: int | None = None) -> tuple[PETS, Plant, object]:
+    """PETS after its first episode (ci, seed 0; ``frames``, default the protocol's episode)
+    and training: (controller, plant, scenario)."""
     s = load_scenario(scenario, "ci")
     learning = s.protocol.episodes * s.protocol.episode_frames
     cfg = resolve_settings(PETS, s, overrides, learning)
     ctrl = PETS()
     ctrl.reset(calibrate(s), torch.Generator().manual_seed(0), cfg)
     plant = Plant(s.plant, seed=0)
-    for t in range(s.protocol.episode_frames):
+    for t in range(frames or s.protocol.episode_frames):
         plant.apply(ctrl.act(Observation(t, plant.measure())))
         plant.step()
     ctrl.end_episode(0)
@@ -278,19 +279,10 @@ def main():
             print(f"{r['command_rms_nm']:14d} {r['residual_rms_nm']:15.1f} {r['reward_um2']:11.4f} "
                   f"{r['reward_over_linear']:15.3f}")
         return
-    s = load_scenario("mag0", "ci")
-    calib = calibrate(s)
     print(f"{'first episode':14s} {'explore nm':>10s} {'frames':>6s}  dr/da_(t-1) per member      dr/da_t per member")
     for first, explore, frames in CASES:
-        cfg = controller_settings(PETS, s.controllers.get("pets", {}),
-                                  {"first_episode": first, "integrator_gain": 0.6, "explore_std_m": explore})
-        ctrl = PETS()
-        ctrl.reset(calib, torch.Generator().manual_seed(0), cfg)
-        plant = Plant(s.plant, seed=0)
-        for t in range(frames):
-            plant.apply(ctrl.act(Observation(t, plant.measure())))
-            plant.step()
-        ctrl.end_episode(0)
+        ctrl, _, _ = first_episode("mag0", {"first_episode": first, "integrator_gain": 0.6,
+                                            "explore_std_m": explore}, frames)
         print(f"{first:14s} {explore * 1e9:10.0f} {frames:6d}  {response(ctrl, 1)!s:28s} {response(ctrl, 8)}")
 
 
