@@ -19,17 +19,32 @@ from .plant import Plant
 __all__ = ["bench_plant", "bench_controller", "main"]
 
 
-def _time(fn, device, repeat):
+def _time(fn, device, repeat, trials=5):
+    """Median over ``trials`` blocks of ``repeat`` calls of the seconds per call: on a
+    shared machine single blocks vary by 2× with the hypervisor's steal time."""
     for _ in range(3):
         fn()
-    if device.type == "cuda":
-        torch.cuda.synchronize()
-    t0 = time.perf_counter()
-    for _ in range(repeat):
-        fn()
-    if device.type == "cuda":
-        torch.cuda.synchronize()
-    return (time.perf_counter() - t0) / repeat
+    blocks = []
+    for _ in range(trials):
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        blocks.append((time.perf_counter() - t0) / repeat)
+    return float(np.median(blocks))
+
+
+def _cpu_ticks() -> tuple[int, int] | None:
+    """(steal, total) CPU ticks of the machine so far, from /proc/stat (Linux only)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return fields[7], sum(fields)
 
 
 def bench_plant(profile: str, batch: int, device: str, frames: int = 100) -> dict:
@@ -135,16 +150,23 @@ def _plant_tables(a, devices):
     kl = bench_kl(a.profile)
     print(f"calibration ({a.profile}): {kl['seconds']:.2f} s, process peak RSS {kl['peak_rss_mb']:.0f} MB "
           f"(before: {kl['rss_before_mb']:.0f} MB)")
-    print(f"\nplant at {a.profile} size, torch {torch.__version__}, {torch.get_num_threads()} threads")
+    print(f"\nplant at {a.profile} size, torch {torch.__version__}, {torch.get_num_threads()} threads "
+          f"(median of 5 blocks of {a.frames} frames)")
     head = f"{'device':6s} {'batch':>5s} {'frames/s':>9s} {'loops·frames/s':>15s} | ms per frame: atmosphere  dm  wfs  reconstruction"
     print(head)
     print("-" * len(head))
+    before = _cpu_ticks()
     for dev in devices:
         for batch in (1, 8):
             r = bench_plant(a.profile, batch, dev, a.frames)
             fps = 1.0 / r["frame"]
             print(f"{dev:6s} {batch:5d} {fps:9.1f} {fps * batch:15.1f} | "
                   f"{1e3 * r['atmosphere']:.3f}  {1e3 * r['dm']:.3f}  {1e3 * r['wfs']:.3f}  {1e3 * r['reconstruction']:.3f}")
+    after = _cpu_ticks()
+    if before and after and after[1] > before[1]:
+        share = (after[0] - before[0]) / (after[1] - before[1])
+        print(f"hypervisor steal during the plant rows: {100 * share:.0f} % of CPU time "
+              "(time the cores ran other guests; above a few % the rows read low)")
 
 
 if __name__ == "__main__":

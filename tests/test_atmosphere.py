@@ -54,10 +54,12 @@ def test_structure_function_matches_von_karman(paper_layer, lag_m):
         assert abs(rx - 1) < 0.10 and abs(ry - 1) < 0.10, (lag_m, rx, ry)
 
 
-def test_statistics_hold_after_a_long_run_and_at_half_pixel_offsets():
-    """The AR-extended screen (no initial content left) at the worst sub-pixel offset."""
+@pytest.mark.parametrize("direction", [0.0, 90.0, 180.0, 270.0])
+def test_statistics_hold_after_a_long_run_and_at_half_pixel_offsets(direction):
+    """The AR-extended screen (no initial content left) at the worst sub-pixel offset,
+    grown from each of the four edges."""
     pixel = 8.0 / 184
-    layer = _layer(184, pixel, 64, seed=5)
+    layer = _layer(184, pixel, 64, seed=5, direction=direction)
     for _ in range(600):  # 0.69 px/frame: > 400 new columns, the window is fully renewed
         layer.advance(0.002)
     layer.position[:] = 0.5
@@ -111,3 +113,16 @@ def test_cubic_weights_interpolate_exactly_at_nodes_and_sum_to_one():
     assert cubic_weights(0.0) == (0.0, 1.0, 0.0, 0.0)
     for t in (0.1, 0.5, 0.9):
         assert sum(cubic_weights(t)) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("direction,axis", [(0.0, 1), (90.0, 0), (180.0, 1), (270.0, 0)])
+def test_a_wind_along_an_axis_extends_the_screen_along_that_axis_only(direction, axis, monkeypatch):
+    """cos(90°) ≈ 6e-17 must not count as a cross-wind (each frame one line added and one
+    dropped on the other axis, for nothing)."""
+    layer = _layer(32, 8.0 / 184, 1, seed=2, direction=direction)
+    axes = []
+    extend = layer._extend
+    monkeypatch.setattr(layer, "_extend", lambda a, side: (axes.append(a), extend(a, side)))
+    for _ in range(20):
+        layer.advance(0.002)
+    assert len(axes) in (13, 14) and set(axes) == {axis}  # 20 frames × 0.69 px = 13.8 lines

@@ -115,7 +115,7 @@ class InfiniteLayer:
         self.device, self.dtype, self.gen = torch.device(device), dtype, generator
         self._opd_scale = spec.r0 ** (-5.0 / 6.0) * R0_WAVELENGTH / (2 * math.pi)
         # Per-frame pupil displacement in screen pixels: frozen flow φ(x,t)=φ0(x−vt).
-        self._ops = {}
+        self._ops, self._edges = {}, {}
         self.window = torch.zeros(batch, self.N, 0, device=self.device, dtype=dtype)
         for _ in range(self.N):  # bootstrap the window by AR alone: one method, no FFT.
             self.window = self._extend_left(self.window)
@@ -132,32 +132,52 @@ class InfiniteLayer:
         return self._ops[key]
 
     def _extend_left(self, w: torch.Tensor) -> torch.Tensor:
-        """Add one AR column at column −1 and drop the last column once full. w: (B, N, m)."""
+        """Bootstrap: add one AR column at column −1 of a window with m < N columns. w: (B, N, m)."""
         m = w.shape[-1]
         noise = torch.randn(self.batch, self.N, generator=self.gen, device=self.device, dtype=self.dtype)
         if m == 0:
-            _, _, _, bt = self._operator(0)
-            new = noise @ bt
+            new = noise @ self._operator(0)[3]
         else:
-            z, flat, at, bt = self._operator(m)
-            full = w if m == self.N else torch.nn.functional.pad(w, (0, self.N - m))
-            stencil = full.reshape(self.batch, -1)[:, flat]
+            _, flat, at, bt = self._operator(m)
+            stencil = torch.nn.functional.pad(w, (0, self.N - m)).reshape(self.batch, -1)[:, flat]
             new = stencil @ at + noise @ bt
-        out = torch.cat([new[:, :, None], w], dim=-1)
-        return out[..., : self.N]
+        return torch.cat([new[:, :, None], w], dim=-1)
+
+    def _edge_index(self, axis: int, side: int) -> torch.Tensor:
+        """Flat indices into the full (N, N) window of the stencil for a new line on that edge.
+
+        The operator's stencil is (row, col) for a new column left of the window; the other
+        edges are the same stencil mirrored (side +1) and transposed (axis 0).
+        """
+        key = (axis, side)
+        if key not in self._edges:
+            z = self._operator(self.N)[0]
+            along, depth = z[:, 0], (z[:, 1] if side < 0 else self.N - 1 - z[:, 1])
+            rows, cols = (along, depth) if axis == 1 else (depth, along)
+            self._edges[key] = torch.as_tensor(rows * self.N + cols, device=self.device)
+        return self._edges[key]
 
     def _extend(self, axis: int, side: int):
-        """Extend on side −1 (low index) or +1 (high index) of ``axis`` (0 rows, 1 columns)."""
-        w = self.window if axis == 1 else self.window.transpose(1, 2)
-        w = w if side < 0 else w.flip(-1)
-        w = self._extend_left(w)
-        w = w if side < 0 else w.flip(-1)
-        self.window = (w if axis == 1 else w.transpose(1, 2)).contiguous()
+        """Add one AR line on side −1 (low index) or +1 (high index) of ``axis`` (0 rows,
+        1 columns) and drop the line on the opposite edge; the window stays (B, N, N)."""
+        noise = torch.randn(self.batch, self.N, generator=self.gen, device=self.device, dtype=self.dtype)
+        _, _, at, bt = self._operator(self.N)
+        stencil = self.window.reshape(self.batch, -1)[:, self._edge_index(axis, side)]
+        new = (stencil @ at + noise @ bt).unsqueeze(axis + 1)
+        w = self.window
+        if axis == 1:
+            parts = [new, w[:, :, :-1]] if side < 0 else [w[:, :, 1:], new]
+        else:
+            parts = [new, w[:, :-1]] if side < 0 else [w[:, 1:], new]
+        self.window = torch.cat(parts, dim=axis + 1)
 
     def advance(self, dt: float):
         """Move the pupil by −v·dt through the screen, extending it as needed."""
         th = math.radians(self.spec.direction_deg)
-        step = np.array([math.sin(th), math.cos(th)]) * (-self.spec.speed * dt / self.pixel_m)
+        # round off cos(90°) ≈ 6e-17: a cross-wind of 1e-17 px would extend the window
+        # on one side and back on the other every frame
+        unit = np.round([math.sin(th), math.cos(th)], 12)
+        step = unit * (-self.spec.speed * dt / self.pixel_m)
         self.position += step
         for axis in (0, 1):
             while self.position[axis] < 0.0:
@@ -175,8 +195,13 @@ class InfiniteLayer:
         """
         wy, wx = cubic_weights(self.position[0]), cubic_weights(self.position[1])
         w, n = self.window, self.n
-        rows = sum(wx[k] * w[:, :, k : k + n] for k in range(4))
-        return sum(wy[k] * rows[:, k : k + n, :] for k in range(4))
+        rows = w[:, :, 0:n] * wx[0]
+        for k in range(1, 4):
+            rows.add_(w[:, :, k : k + n], alpha=wx[k])
+        out = rows[:, 0:n] * wy[0]
+        for k in range(1, 4):
+            out.add_(rows[:, k : k + n], alpha=wy[k])
+        return out
 
 
 class Atmosphere:

@@ -15,7 +15,7 @@ import math
 import numpy as np
 import torch
 
-from .detector import add_detector_noise
+from .detector import DetectorNoise
 
 __all__ = ["LensletArray", "ShackHartmann", "centroid"]
 
@@ -33,8 +33,10 @@ class LensletArray:
         amp = amp[pupil.valid.ravel()].astype(np.float64)
         p = np.arange(s)
         ramp = np.exp(-1j * math.pi * (p[:, None] + p[None, :]) / (2 * s))  # spot → pixel corner
+        # (−1)^(p+q) shifts the 2s-point spectrum by s: the FFT comes out fftshifted
+        checkerboard = (-1.0) ** (p[:, None] + p[None, :])
         cdtype = torch.complex64 if dtype == torch.float32 else torch.complex128
-        self.field0 = torch.as_tensor(amp * ramp, device=device, dtype=cdtype)
+        self.field0 = torch.as_tensor(amp * ramp * checkerboard, device=device, dtype=cdtype)
         self.amplitude = torch.as_tensor(amp, device=device, dtype=dtype)
         #: lit fraction of each valid lenslet on the sampled pupil, (n_valid,)
         self.lit_fraction = torch.as_tensor(amp.mean(axis=(1, 2)), device=device, dtype=dtype)
@@ -52,10 +54,9 @@ class LensletArray:
         """Noise-free mean photon images (B, n_valid, n_pix, n_pix) for ``photons`` per full lenslet."""
         k = 2 * math.pi / self.wavelength
         phase = k * self.subaperture_opd(opd)
-        field = self.field0 * torch.polar(torch.ones_like(phase), phase)
-        spec = torch.fft.fft2(field, s=(2 * self.s, 2 * self.s))
-        img = torch.fft.fftshift(spec.real ** 2 + spec.imag ** 2, dim=(-2, -1))
-        return img[..., self._crop, self._crop] * (photons * self._norm)
+        field = self.field0 * torch.complex(torch.cos(phase), torch.sin(phase))
+        spec = torch.fft.fft2(field, s=(2 * self.s, 2 * self.s))[..., self._crop, self._crop]
+        return (spec.real.square() + spec.imag.square()) * (photons * self._norm)
 
 
 def centroid(images: torch.Tensor, threshold: float = 0.0) -> torch.Tensor:
@@ -86,7 +87,9 @@ class ShackHartmann:
                  generator: torch.Generator | None = None, device="cpu", dtype=torch.float32):
         self.lenslets = LensletArray(pupil, wavelength, n_pix, device, dtype)
         self.photons, self.read_noise, self.threshold = photons, read_noise, threshold
-        self.photon_noise, self.generator = photon_noise, generator
+        self.photon_noise = photon_noise
+        generator = generator if generator is not None else torch.Generator(device=device)
+        self.detector = DetectorNoise(read_noise, generator, photon_noise)
         self.n_valid = int(pupil.n_valid)
         flat = torch.zeros(1, pupil.n, pupil.n, device=device, dtype=dtype)
         self.reference = torch.zeros(2 * self.n_valid, device=device, dtype=dtype)
@@ -100,6 +103,6 @@ class ShackHartmann:
         """Slopes (B, 2·n_valid) in pixels of the residual OPD (B, n, n) in m."""
         img = self.lenslets.images(opd, self.photons)
         if noise and (self.photon_noise or self.read_noise > 0):
-            img = add_detector_noise(img, self.read_noise, self.generator, self.photon_noise)
+            img = self.detector(img)
             return centroid(img, self.threshold) - self.reference
         return centroid(img) - self.reference
