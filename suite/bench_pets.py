@@ -1,9 +1,11 @@
 """``make bench-pets``: PETS planning latency per control step, fast planner vs the
 straightforward reference, measured in the same run on the same inputs.
 
-Paper settings: 448 actuators on the 24 × 24 grid, 2000 particles (2001: a multiple of
-the 3 members), 200 elites, 20 iterations, horizon 2, float32, an untrained ensemble
-(latency does not depend on the weights). CUDA rows appear when a device is available.
+448 actuators on the 24 × 24 grid, horizon 2, float32, an untrained ensemble of 3 with the
+controller's layers (linear skip included; latency does not depend on the weights), at the
+paper's settings (2000 particles, 2001 as a multiple of the 3 members, 200 elites, 20
+iterations) and the ``quick`` profile's (1200 / 40 / 10). CUDA rows appear when a device
+is available.
 """
 
 import argparse
@@ -18,34 +20,42 @@ from controllers.pets.planner import CEMSettings, Scales, plan, plan_reference
 from scenarios import load_scenario
 from .calibration import calibrate
 
-__all__ = ["bench_planner", "main"]
+__all__ = ["bench_planners", "main"]
 
 
-def bench_planner(planner, device: str, particles: int, iterations: int, repeats: int, profile="paper") -> np.ndarray:
-    """Seconds per planning step (repeats,) on the calibrated actuator grid of ``profile``."""
+#: (label, particles, elites, iterations)
+SETTINGS = (("paper 2000/200/20", 2000, 200, 20), ("quick 1200/40/10", 1200, 40, 10))
+
+
+def bench_planners(planners: dict, device: str, particles: int, elites: int, iterations: int, repeats: int,
+                   profile="paper") -> dict:
+    """Seconds per planning step {name: (repeats,)} on the calibrated actuator grid of
+    ``profile``, the planners taking turns step by step (a shared machine's slow spells then
+    fall on all of them alike)."""
     dev = torch.device(device)
     calib = calibrate(load_scenario("mag0", profile))
     grid = ActuatorGrid(calib.actuator_index, calib.n_side, dev)
     proj = calib.tensor("projector", dev)
     gen = torch.Generator(device=dev).manual_seed(0)
     torch.manual_seed(0)
-    model = ProbabilisticEnsemble(3).to(dev).eval()
+    model = ProbabilisticEnsemble(3, linear_skip=True).to(dev).eval()
     side = calib.n_side
     state = torch.randn(1, 8, side, side, generator=gen, device=dev)
     prev = torch.zeros(1, calib.n_actuators, device=dev)
-    cfg = CEMSettings.for_ensemble(particles, 3, particles // 10, iterations, 2)
-    out = []
+    cfg = CEMSettings.for_ensemble(particles, 3, elites, iterations, 2)
+    out = {name: [] for name in planners}
     with torch.inference_mode():
-        for i in range(repeats + 1):  # the first call warms up
-            if dev.type == "cuda":
-                torch.cuda.synchronize()
-            t0 = time.perf_counter()
-            planner(model, grid, proj, state, prev, Scales(1.0, 1.0, 1.0), cfg, gen)
-            if dev.type == "cuda":
-                torch.cuda.synchronize()
-            if i:
-                out.append(time.perf_counter() - t0)
-    return np.array(out)
+        for i in range(repeats + 1):  # the first round warms up
+            for name, planner in planners.items():
+                if dev.type == "cuda":
+                    torch.cuda.synchronize()
+                t0 = time.perf_counter()
+                planner(model, grid, proj, state, prev, Scales(1.0, 1.0, 1.0), cfg, gen)
+                if dev.type == "cuda":
+                    torch.cuda.synchronize()
+                if i:
+                    out[name].append(time.perf_counter() - t0)
+    return {name: np.array(t) for name, t in out.items()}
 
 
 def main(argv=None):
@@ -60,12 +70,11 @@ def main(argv=None):
     print("-" * len(head))
     for dev in devices:
         repeats = a.repeats if dev == "cpu" else 50
-        for particles, iterations in ((2000, 20), (600, 5)):
-            label = f"{particles} particles, {iterations} iter"
-            ref = bench_planner(plan_reference, dev, particles, iterations, repeats)
-            fast = bench_planner(plan, dev, particles, iterations, repeats)
-            for name, t in (("reference", ref), ("fast", fast)):
-                speed = f"{np.median(ref) / np.median(t):7.2f}×"
+        for label, particles, elites, iterations in SETTINGS:
+            times = bench_planners({"reference": plan_reference, "fast": plan}, dev, particles, elites,
+                                   iterations, repeats)
+            for name, t in times.items():
+                speed = f"{np.median(times['reference']) / np.median(t):7.2f}×"
                 print(f"{dev:6s} {label:28s} {name:10s} {1e3 * np.median(t):10.1f} {1e3 * np.percentile(t, 99):10.1f} {speed:>8s}")
 
 

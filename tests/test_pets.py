@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from controllers.pets import planner
 from controllers.pets.grid import ActuatorGrid
 from controllers.pets.model import ProbabilisticEnsemble
 from controllers.pets.controller import state_images
@@ -101,6 +102,24 @@ def test_fast_plan_equals_the_reference_plan():
             fast = plan(*args, torch.Generator().manual_seed(3))
             ref = plan_reference(*args, torch.Generator().manual_seed(3))
         torch.testing.assert_close(fast, ref, atol=1e-5, rtol=1e-4)
+
+
+@pytest.mark.parametrize("propagation", ["mean", "particle"])
+def test_the_plan_does_not_depend_on_how_the_particles_are_chunked(monkeypatch, propagation):
+    """Two loops, 50 particles per member cut into chunks of 7 (the last one short) on CPU:
+    the same action as in one pass, noise draws included."""
+    torch.manual_seed(0)
+    model = ProbabilisticEnsemble(3, linear_skip=True)
+    state = torch.randn(2, 8, SIDE, SIDE)
+    prev = torch.randn(2, SIDE * SIDE) * 0.1
+    cfg = CEMSettings.for_ensemble(150, 3, 15, 3, 3, propagation=propagation)
+    args = (model, GRID, torch.eye(SIDE * SIDE), state, prev, Scales(1.0, 2.0, 0.5), cfg)
+    with torch.inference_mode():
+        whole = plan(*args, torch.Generator().manual_seed(3))
+        monkeypatch.setattr(planner, "CPU_CHUNK_PIXELS", 7 * 3 * SIDE * SIDE)
+        chunked = plan(*args, torch.Generator().manual_seed(3))
+    torch.testing.assert_close(chunked, whole, atol=1e-6, rtol=1e-5)
+    assert (whole - prev).abs().max() > 1e-3  # the plan moved
 
 
 @pytest.mark.parametrize("averaged", [True, False])

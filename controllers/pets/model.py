@@ -56,16 +56,19 @@ class ProbabilisticEnsemble(nn.Module):
         n, e, c, h, w = x.shape
         return self.head(self.conv1(_channels_last(x.reshape(n, e * c, h, w))))
 
-    def head(self, pre1: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """From the first layer's pre-activation (N, E·width, H, W) to mean, log-variance."""
+    def head(self, pre1: torch.Tensor, variance: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """From the first layer's pre-activation (N, E·width, H, W) to the mean and (unless
+        ``variance`` is false: None) the log-variance, (N, E, H, W). Channels-last throughout;
+        the activation runs on the whole layer, because a channel slice of a channels-last
+        tensor is strided (about 15× slower on CPU)."""
         n, _, h, w = pre1.shape
         pre1 = pre1.view(n, self.members, self.width, h, w)
-        hid = F.leaky_relu(pre1[:, :, :self.hidden], self.slope).reshape(n, self.members * self.hidden, h, w)
+        hid = torch.empty(n, self.members * self.hidden, h, w, device=pre1.device, dtype=pre1.dtype,
+                          memory_format=torch.channels_last)
+        hid.view(n, self.members, self.hidden, h, w).copy_(F.leaky_relu(pre1, self.slope)[:, :, :self.hidden])
         o = self.out(F.leaky_relu(self.conv2(hid), self.slope)).view(n, self.members, 2, h, w)
-        mean, logvar = o[:, :, 0], o[:, :, 1]
-        if self.width > self.hidden:
-            mean = mean + pre1[:, :, self.hidden]
-        return mean, self._bound(logvar, slice(None))
+        mean = o[:, :, 0] + pre1[:, :, self.hidden] if self.width > self.hidden else o[:, :, 0]
+        return mean, (self._bound(o[:, :, 1], slice(None)) if variance else None)
 
     def _bound(self, logvar, member):
         logvar = self.max_logvar[member] - F.softplus(self.max_logvar[member] - logvar)

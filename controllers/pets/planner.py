@@ -11,8 +11,9 @@ mean and standard deviation; the final mean's first action is returned. Rewards 
 computed in normalised units (the ranking is the same).
 
 ``plan`` is the fast path: all members in one grouped call, the state's part of the
-first convolution computed once per member for every particle, and at the second step
-only the channels that differ between particles recomputed. ``plan_reference`` is the
+first convolution computed once per member for every particle, at the second step only
+the channels that differ between particles recomputed, and on CPU the particles taken in
+chunks that fit the cache (``CPU_CHUNK_PIXELS``; the rewards do not depend on the chunking). ``plan_reference`` is the
 straightforward version kept for the benchmark and the equality test: the full input of
 every particle through each member separately, nothing reused.
 """
@@ -93,6 +94,12 @@ def cem(reward_fn, mu: torch.Tensor, cfg: CEMSettings, generator: torch.Generato
     return mu
 
 
+#: on CPU, one pass of the network takes about this many pixels (particles × members ×
+#: H × W) at a time, so that its activations stay in cache: at paper size (24 × 24) 42
+#: particles per member, 128 images. On CUDA the whole population goes in one pass.
+CPU_CHUNK_PIXELS = 128 * 576
+
+
 def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tensor, state: torch.Tensor,
          previous_action: torch.Tensor, scales: Scales, cfg: CEMSettings, generator: torch.Generator) -> torch.Tensor:
     """First action a_t (B, n_act) in m of the CEM plan from the normalised state (B, 8, H, W)."""
@@ -101,33 +108,45 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
     hw = (grid.n_side, grid.n_side)
     ratio = scales.action / scales.command
     members = lambda x: x.unsqueeze(1).expand(-1, e, *x.shape[1:])  # (B, …) → (B, E, …)
-    # layer-1 pre-activations shared by all particles of a loop, per member: (B, E·width, H, W)
-    shared = [model.first_partial(members(state), range(8), bias=True)]
+    # layer-1 pre-activations shared by all particles of a loop, per member: (B, 1, E·width, H, W)
+    shared = [model.first_partial(members(state), range(8), bias=True).unsqueeze(1)]
     if cfg.horizon > 1:  # step 2: channels 0 (v_t), 1 (a_t), 4 (r̂_{t+1}) differ per particle
         zero = torch.zeros_like(state[:, :1])
         hist = torch.cat([state[:, :1], zero, state[:, 1:3], zero, state[:, 4:7]], 1)
-        shared.append(model.first_partial(members(hist), range(8), bias=True))
+        shared.append(model.first_partial(members(hist), range(8), bias=True).unsqueeze(1))
+    r_t = state[:, 4:5].unsqueeze(1)  # (B, 1, 1, H, W), the base of a predicted change
+    per_loop = lambda x, c: x.view(b, c, *x.shape[1:])  # (B·c, …) ↔ (B, c, …)
 
-    def reward_fn(actions):  # (B, P, T, n_act), normalised
-        img = _layout(grid.to_image(actions), b, n, e, cfg)  # (B·n, E, T, H, W)
-        noise = _noise(b, n, e, cfg.horizon, hw, generator, actions, cfg.propagation)
-        reward = torch.zeros(b * n, e, device=actions.device, dtype=actions.dtype)
-        nxt = state[:, 4:5].repeat_interleave(n, 0)  # r_t, the base of a predicted change
+    def chunk_reward(img, noise):  # img (B, c, E, T, H, W), noise [(B, c, E, H, W) or None] → (B, c, E)
+        c = img.shape[1]
+        img = img.flatten(0, 1)
+        reward = torch.zeros(b * c, e, device=img.device, dtype=img.dtype)
+        nxt = r_t  # r̂_{t+k} per loop: (B, c, E, H, W) after the first step
         for k in range(cfg.horizon):
             a = img[:, :, k]
             if k == 0:
-                pre = shared[0].repeat_interleave(n, 0) + model.first_partial(a.unsqueeze(2), [8])
+                pre = per_loop(model.first_partial(a.unsqueeze(2), [8]), c) + shared[0]
             elif k == 1:
-                own = torch.stack([img[:, :, 0] * ratio, img[:, :, 0], nxt, a], dim=2)
-                pre = shared[1].repeat_interleave(n, 0) + model.first_partial(own, [0, 1, 4, 8])
+                own = torch.stack([img[:, :, 0] * ratio, img[:, :, 0], nxt.flatten(0, 1), a], dim=2)
+                pre = per_loop(model.first_partial(own, [0, 1, 4, 8]), c) + shared[1]
             else:  # longer horizons: the whole state per particle
-                pre = model.first_partial(torch.cat([s, a.unsqueeze(2)], 2), range(9), bias=True)
-            mean, logvar = model.head(pre)
-            nxt = _next(mean, logvar, noise[k]) + (nxt if model.predicts_change else 0.0)
-            reward -= (nxt * grid.mask).pow(2).sum(dim=(-2, -1))
+                pre = per_loop(model.first_partial(torch.cat([s, a.unsqueeze(2)], 2), range(9), bias=True), c)
+            mean, logvar = model.head(pre.flatten(0, 1), variance=noise[k] is not None)
+            nxt = per_loop(_next(mean, logvar, noise[k]), c) + (nxt if model.predicts_change else 0.0)
+            reward -= (nxt.flatten(0, 1) * grid.mask).pow(2).sum(dim=(-2, -1))
             if cfg.horizon > 2:
-                s = _advance(s if k else members(state).repeat_interleave(n, 0), a, nxt, ratio)
-        return _rank_reward(reward, b, cfg)
+                s = _advance(s if k else members(state).repeat_interleave(c, 0), a, nxt.flatten(0, 1), ratio)
+        return per_loop(reward, c)
+
+    step = n if state.device.type == "cuda" else max(1, CPU_CHUNK_PIXELS // (e * hw[0] * hw[1]))
+
+    def reward_fn(actions):  # (B, P, T, n_act), normalised
+        img = per_loop(_layout(grid.to_image(actions), b, n, e, cfg), n)  # (B, n, E, T, H, W)
+        noise = [z if z is None else per_loop(z, n)
+                 for z in _noise(b, n, e, cfg.horizon, hw, generator, actions, cfg.propagation)]
+        chunks = [chunk_reward(img[:, i:i + step], [z if z is None else z[:, i:i + step].flatten(0, 1) for z in noise])
+                  for i in range(0, n, step)]
+        return _rank_reward(torch.cat(chunks, 1).flatten(0, 1), b, cfg)
 
     return cem(reward_fn, _initial_mean(previous_action, scales, cfg), cfg, generator, projector)[:, 0] * scales.action
 
