@@ -9,6 +9,7 @@ is available.
 """
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -16,7 +17,7 @@ import torch
 
 from controllers.pets.grid import ActuatorGrid
 from controllers.pets.model import ProbabilisticEnsemble
-from controllers.pets.planner import CEMSettings, Scales, plan, plan_reference
+from controllers.pets.planner import CEMSettings, Scales, compile_unavailable, plan, plan_reference
 from scenarios import load_scenario
 from .calibration import calibrate
 
@@ -29,9 +30,9 @@ SETTINGS = (("paper 2000/200/20", 2000, 200, 20), ("quick 1200/40/10", 1200, 40,
 
 def bench_planners(planners: dict, device: str, particles: int, elites: int, iterations: int, repeats: int,
                    profile="paper") -> dict:
-    """Seconds per planning step {name: (repeats,)} on the calibrated actuator grid of
-    ``profile``, the planners taking turns step by step (a shared machine's slow spells then
-    fall on all of them alike)."""
+    """Seconds per planning step {name: (repeats,)} of each {name: (planner, compiled)} on the
+    calibrated actuator grid of ``profile``, the planners taking turns step by step (a shared
+    machine's slow spells then fall on all of them alike; a first round warms up and compiles)."""
     dev = torch.device(device)
     calib = calibrate(load_scenario("mag0", profile))
     grid = ActuatorGrid(calib.actuator_index, calib.n_side, dev)
@@ -46,11 +47,12 @@ def bench_planners(planners: dict, device: str, particles: int, elites: int, ite
     out = {name: [] for name in planners}
     with torch.inference_mode():
         for i in range(repeats + 1):  # the first round warms up
-            for name, planner in planners.items():
+            for name, (planner, compiled) in planners.items():
                 if dev.type == "cuda":
                     torch.cuda.synchronize()
                 t0 = time.perf_counter()
-                planner(model, grid, proj, state, prev, Scales(1.0, 1.0, 1.0), cfg, gen)
+                planner(model, grid, proj, state, prev, Scales(1.0, 1.0, 1.0),
+                        dataclasses.replace(cfg, compiled=compiled), gen)
                 if dev.type == "cuda":
                     torch.cuda.synchronize()
                 if i:
@@ -71,8 +73,10 @@ def main(argv=None):
     for dev in devices:
         repeats = a.repeats if dev == "cpu" else 50
         for label, particles, elites, iterations in SETTINGS:
-            times = bench_planners({"reference": plan_reference, "fast": plan}, dev, particles, elites,
-                                   iterations, repeats)
+            planners = {"reference": (plan_reference, False), "fast": (plan, False)}
+            if compile_unavailable(dev) is None:
+                planners["compiled"] = (plan, True)
+            times = bench_planners(planners, dev, particles, elites, iterations, repeats)
             for name, t in times.items():
                 speed = f"{np.median(times['reference']) / np.median(t):7.2f}×"
                 print(f"{dev:6s} {label:28s} {name:10s} {1e3 * np.median(t):10.1f} {1e3 * np.percentile(t, 99):10.1f} {speed:>8s}")

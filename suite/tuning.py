@@ -19,11 +19,13 @@ TIE_STREHL = 0.002
 
 
 def tuning_key(scenario, controller: str) -> str:
-    """Hash of the scenario, the controller, its defaults and its grid."""
+    """Hash of the scenario, the controller, its defaults and its grid, and the code that
+    runs it (``code_version``: a tuning made on an older plant is not reused)."""
     from controllers.base import get_controller
+    from .store import code_version
     cls = get_controller(controller)
     payload = {"v": TUNING_VERSION, "scenario": to_dict(scenario), "controller": controller,
-               "defaults": cls.defaults, "grid": cls.tune_grid}
+               "defaults": cls.defaults, "grid": cls.tune_grid, "code": code_version()}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

@@ -1,5 +1,7 @@
 """PETS parts: ensemble learning, bootstrap, batched = per-member, CEM, projection, fast = reference plan."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -122,6 +124,20 @@ def test_the_plan_does_not_depend_on_how_the_particles_are_chunked(monkeypatch, 
     assert (whole - prev).abs().max() > 1e-3  # the plan moved
 
 
+@pytest.mark.skipif(planner.compile_unavailable("cpu") is not None, reason="no C++ compiler for torch.compile")
+def test_the_compiled_plan_equals_the_eager_plan():
+    torch.manual_seed(0)
+    model = ProbabilisticEnsemble(3, linear_skip=True)
+    state = torch.randn(1, 8, SIDE, SIDE)
+    prev = torch.randn(1, SIDE * SIDE) * 0.1
+    cfg = CEMSettings.for_ensemble(150, 3, 15, 3, 2)
+    args = (model, GRID, torch.eye(SIDE * SIDE), state, prev, Scales(1.0, 2.0, 0.5))
+    with torch.inference_mode():
+        eager = plan(*args, cfg, torch.Generator().manual_seed(3))
+        compiled = plan(*args, dataclasses.replace(cfg, compiled=True), torch.Generator().manual_seed(3))
+    torch.testing.assert_close(compiled, eager, atol=1e-6, rtol=1e-5)
+
+
 @pytest.mark.parametrize("averaged", [True, False])
 def test_ranking_by_the_member_mean_ignores_an_optimistic_member(averaged):
     """Member 0 predicts r̂ = a − 1 (optimum a = 1), member 1 predicts r̂ = 0 whatever the
@@ -236,3 +252,14 @@ def test_the_linearised_planner_of_the_exact_delay_model(response, radius):
     assert np.allclose(lin["one_step"], response, atol=0.02)
     assert np.allclose(lin["rollout"], response, atol=0.02)
     assert np.allclose(lin["radius"], radius, atol=0.15)  # a 5-fold root at 0 moves as ε^⅕
+
+
+def test_compile_without_a_cpu_compiler_is_a_clear_error(monkeypatch):
+    from controllers.base import controller_settings
+    from controllers.pets.controller import PETS
+    from suite.errors import ConfigError
+    monkeypatch.setattr(planner.shutil, "which", lambda name: None)
+    s = load_scenario("mag0", "ci")
+    settings = controller_settings(PETS, {**s.controllers.get("pets", {}), "compile": True}, {"integrator_gain": 0.5})
+    with pytest.raises(ConfigError, match="controllers.pets.compile: torch.compile on CPU needs a C.. compiler"):
+        PETS().reset(calibrate(s), torch.Generator().manual_seed(0), settings)

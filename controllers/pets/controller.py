@@ -18,7 +18,7 @@ from suite.errors import ConfigError
 from ..base import Controller, Observation, register
 from .grid import ActuatorGrid
 from .model import ProbabilisticEnsemble
-from .planner import CEMSettings, Scales, plan
+from .planner import CEMSettings, Scales, compile_unavailable, plan
 from .train import train_ensemble
 
 __all__ = ["PETS"]
@@ -37,19 +37,22 @@ class PETS(Controller):
                 "horizon": 2, "init_std": 1.0, "epochs": 40, "batch_size": 64, "lr": 1e-3,
                 "window": 8000, "explore_std_m": 50e-9, "first_episode": "integrator", "integrator_gain": 0.0,
                 "action_input": True, "propagation": "mean", "predict_change": True, "linear_skip": True,
-                "member_average": True}
+                "member_average": True, "compile": False}
 
     def reset(self, calibration, rng, settings, device="cpu", dtype=torch.float32, batch=1):
         super().reset(calibration, rng, settings, device, dtype, batch)
         s = settings
         if s["first_episode"] not in ("random", "integrator"):
             raise ConfigError(f"controllers.pets.first_episode: {s['first_episode']!r}; valid choices: integrator, random")
+        if s["compile"] and (why := compile_unavailable(device)):
+            raise ConfigError(f"controllers.pets.compile: {why}; set it to false")
         self.C = calibration.tensor("reconstructor", device, dtype)
         self.P = calibration.tensor("projector", device, dtype)
         self.grid = ActuatorGrid(calibration.actuator_index, calibration.n_side, device, dtype)
         self.cem = CEMSettings.for_ensemble(int(s["particles"]), int(s["members"]), int(s["elites"]),
                                             int(s["iterations"]), int(s["horizon"]), float(s["init_std"]),
-                                            propagation=str(s["propagation"]), averaged=bool(s["member_average"]))
+                                            propagation=str(s["propagation"]), averaged=bool(s["member_average"]),
+                                            compiled=bool(s["compile"]))
         n_act = calibration.n_actuators
         zero = torch.zeros(batch, n_act, device=device, dtype=dtype)
         self.command, self.action = zero, zero

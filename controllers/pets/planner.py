@@ -18,6 +18,9 @@ straightforward version kept for the benchmark and the equality test: the full i
 every particle through each member separately, nothing reused.
 """
 
+import functools
+import os
+import shutil
 from dataclasses import dataclass
 
 import torch
@@ -25,7 +28,7 @@ import torch
 from .grid import ActuatorGrid
 from .model import ProbabilisticEnsemble
 
-__all__ = ["CEMSettings", "Scales", "cem", "plan", "plan_reference"]
+__all__ = ["CEMSettings", "Scales", "cem", "compile_unavailable", "plan", "plan_reference"]
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,9 @@ class CEMSettings:
     #: particles // members candidates; False: every particle is its own candidate through one
     #: member, which lets CEM pick whichever member is most optimistic.
     averaged: bool = True
+    #: the network's layers after the first through ``torch.compile`` (inductor: the same
+    #: numbers; on CPU it needs a C++ compiler and takes ~20 s per chunk shape the first time)
+    compiled: bool = False
 
     @property
     def candidates(self) -> int:
@@ -100,6 +106,22 @@ def cem(reward_fn, mu: torch.Tensor, cfg: CEMSettings, generator: torch.Generato
 CPU_CHUNK_PIXELS = 128 * 576
 
 
+def compile_unavailable(device) -> str | None:
+    """Why ``CEMSettings.compiled`` cannot work on ``device``, or None: inductor builds C++ on CPU."""
+    if torch.device(device).type == "cpu" and not (shutil.which(os.environ.get("CXX", "g++")) or shutil.which("c++")):
+        return "torch.compile on CPU needs a C++ compiler (g++, c++ or $CXX) and none is on the PATH"
+    return None
+
+
+def _network_head(model: ProbabilisticEnsemble, pre: torch.Tensor, variance: bool):
+    return model.head(pre, variance)
+
+
+@functools.cache
+def _compiled_network_head():
+    return torch.compile(_network_head, dynamic=False)
+
+
 def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tensor, state: torch.Tensor,
          previous_action: torch.Tensor, scales: Scales, cfg: CEMSettings, generator: torch.Generator) -> torch.Tensor:
     """First action a_t (B, n_act) in m of the CEM plan from the normalised state (B, 8, H, W)."""
@@ -116,6 +138,7 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
         shared.append(model.first_partial(members(hist), range(8), bias=True).unsqueeze(1))
     r_t = state[:, 4:5].unsqueeze(1)  # (B, 1, 1, H, W), the base of a predicted change
     per_loop = lambda x, c: x.view(b, c, *x.shape[1:])  # (B·c, …) ↔ (B, c, …)
+    head = _compiled_network_head() if cfg.compiled else _network_head
 
     def chunk_reward(img, noise):  # img (B, c, E, T, H, W), noise [(B, c, E, H, W) or None] → (B, c, E)
         c = img.shape[1]
@@ -131,7 +154,7 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
                 pre = per_loop(model.first_partial(own, [0, 1, 4, 8]), c) + shared[1]
             else:  # longer horizons: the whole state per particle
                 pre = per_loop(model.first_partial(torch.cat([s, a.unsqueeze(2)], 2), range(9), bias=True), c)
-            mean, logvar = model.head(pre.flatten(0, 1), variance=noise[k] is not None)
+            mean, logvar = head(model, pre.flatten(0, 1), noise[k] is not None)
             nxt = per_loop(_next(mean, logvar, noise[k]), c) + (nxt if model.predicts_change else 0.0)
             reward -= (nxt.flatten(0, 1) * grid.mask).pow(2).sum(dim=(-2, -1))
             if cfg.horizon > 2:
