@@ -80,6 +80,8 @@ def main(argv=None):
             for name, t in times.items():
                 speed = f"{np.median(times['reference']) / np.median(t):7.2f}×"
                 print(f"{dev:6s} {label:28s} {name:10s} {1e3 * np.median(t):10.1f} {1e3 * np.percentile(t, 99):10.1f} {speed:>8s}")
+        if why := compile_unavailable(dev):
+            print(f"{dev:6s} compiled: not measured ({why})")
 
 
 if __name__ == "__main__":
