@@ -72,15 +72,16 @@ def main(argv=None):
     print("-" * len(head))
     for dev in devices:
         repeats = a.repeats if dev == "cpu" else 50
+        why = compile_unavailable(dev)
         for label, particles, elites, iterations in SETTINGS:
             planners = {"reference": (plan_reference, False), "fast": (plan, False)}
-            if compile_unavailable(dev) is None:
+            if why is None:
                 planners["compiled"] = (plan, True)
             times = bench_planners(planners, dev, particles, elites, iterations, repeats)
             for name, t in times.items():
                 speed = f"{np.median(times['reference']) / np.median(t):7.2f}×"
                 print(f"{dev:6s} {label:28s} {name:10s} {1e3 * np.median(t):10.1f} {1e3 * np.percentile(t, 99):10.1f} {speed:>8s}")
-        if why := compile_unavailable(dev):
+        if why:
             print(f"{dev:6s} compiled: not measured ({why})")
 
 
