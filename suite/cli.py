@@ -112,6 +112,12 @@ def cmd_report(a):
         print(diff)
         print(f"regress ({a.profile}): " + ("PASSED" if passed else "FAILED: a metric moved past its tolerance"))
         return 0 if passed else 1
+    elif a.what == "regress-runs":
+        failed = report.regress_runs(a.profile, _names(a.controllers or []), store, a.jobs)
+        if failed:
+            from suite.errors import AobenchError
+            raise AobenchError(f"regress-runs ({a.profile}): {failed} run(s) failed (listed above)")
+        print(f"regress-runs ({a.profile}): every run is in the store")
     else:  # update-reference
         print(f"wrote the references in {report.update_reference(a.profile, a.reference, store, a.jobs)}/")
     return 0
@@ -219,6 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--reference", default=None, help="reference folder (default results/reference/PROFILE)")
     sp.add_argument("--store", default=None, help="run store folder (default $AOBENCH_STORE or results/store)")
     sp.add_argument("--jobs", type=int, default=None, help="parallel runs for what is missing (default: all cores)")
+    sp.add_argument("--controllers", nargs="+", default=None,
+                    help="regress-runs: only these controllers' runs (space or comma separated)")
     sp.set_defaults(func=cmd_report)
 
     sp = sub.add_parser("telemetry", help="summarise a run's MCAP telemetry file")

@@ -117,3 +117,20 @@ def short_runs(tmp_path_factory):
 def test_every_figure_draws(figure, short_runs, tmp_path):
     path = draw(figure, short_runs, "ci", tmp_path)
     assert path.name == FIGURE_FILES[figure] and path.stat().st_size > 20_000
+
+
+def test_regress_runs_computes_only_the_named_controllers_runs(monkeypatch, tmp_path):
+    import suite.report as report
+    from suite.errors import AobenchError
+    from suite.report.plan import regress_specs
+    asked = []
+    monkeypatch.setattr(report, "ensure", lambda specs, store, jobs, progress: asked.extend(specs) or {})
+    failed = report.regress_runs("ci", ["pets"], RunStore(tmp_path))
+    assert asked and {sp.controller for sp in asked} == {"pets"}
+    assert asked == [sp for sp in regress_specs("ci") if sp.controller == "pets"]
+    assert failed == len(asked)  # ensure returned no run: every one counts as failed
+    asked.clear()
+    report.regress_runs("ci", None, RunStore(tmp_path))
+    assert asked == regress_specs("ci")
+    with pytest.raises(AobenchError, match="unknown controller 'pid'"):
+        report.regress_runs("ci", ["pid"], RunStore(tmp_path))

@@ -1,7 +1,8 @@
 """Reporting: the paper's figures, the result tables and their regression against references.
 
 ``plan`` says which runs each product needs, ``tables`` and ``figures`` draw them from the
-run store, ``regress`` compares tables with ``results/reference/<profile>/``.
+run store, ``regress`` compares tables with ``results/reference/<profile>/``;
+``regress-runs`` only computes the regression's runs (CI starts PETS's beside the tests).
 """
 
 from pathlib import Path
@@ -13,9 +14,9 @@ from .plan import FIGURES, ensure, figure_specs, regress_specs, table_specs
 from .regress import compare, format_diff
 from .tables import TABLES, build_tables, read_table, write_tables
 
-__all__ = ["make_figures", "make_tables", "regress", "update_reference", "read_tables", "PRODUCTS"]
+__all__ = ["make_figures", "make_tables", "regress", "regress_runs", "update_reference", "read_tables", "PRODUCTS"]
 
-PRODUCTS = ("tables", "figures", *FIGURES, "regress", "update-reference")
+PRODUCTS = ("tables", "figures", *FIGURES, "regress", "regress-runs", "update-reference")
 
 
 def make_figures(figures, profile: str, out_dir=None, store=None, jobs=None, progress=True) -> list[Path]:
@@ -53,6 +54,19 @@ def update_reference(profile: str, reference_dir=None, store=None, jobs=None, pr
     make_tables(profile, out, store, jobs, progress, command=f"make update-reference PROFILE={profile}",
                 specs=regress_specs(profile))
     return out
+
+
+def regress_runs(profile: str, controllers=None, store=None, jobs=None, progress=True) -> int:
+    """Compute the missing runs of :func:`regress_specs` (of ``controllers`` only, if given)
+    without comparing; the number of runs that failed. `make regress` then reuses them."""
+    from controllers.base import get_controller
+    for c in controllers or ():
+        get_controller(c)  # a typo fails here, before anything runs
+    specs = [sp for sp in regress_specs(profile) if not controllers or sp.controller in controllers]
+    if not specs:
+        raise AobenchError(f"the {profile} regression has no runs of {', '.join(controllers)}")
+    runs = ensure(specs, store or RunStore(), jobs, progress)
+    return len(specs) - sum(len(r) for r in runs.values())
 
 
 def regress(profile: str, reference_dir=None, store=None, jobs=None, progress=True) -> tuple[bool, str]:
