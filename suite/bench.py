@@ -47,6 +47,20 @@ def _cpu_ticks() -> tuple[int, int] | None:
     return fields[7], sum(fields)
 
 
+def host() -> str:
+    """The machine a timing came from: CPU model and core count, and the GPU when one is used."""
+    import os
+    import platform
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    gpu = f", {torch.cuda.get_device_name()}" if torch.cuda.is_available() else ""
+    return f"{model}, {os.cpu_count()} cores{gpu}"
+
+
 def bench_plant(profile: str, batch: int, device: str, frames: int = 100) -> dict:
     """Seconds per frame of the whole loop step and of each stage."""
     s = load_scenario("mag9", profile)  # photon + read noise on
@@ -132,6 +146,7 @@ def main(argv=None):
     ap.add_argument("--only", choices=["plant", "controllers"], help="run one part")
     a = ap.parse_args(argv)
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    print(f"host: {host()}")
     if a.only != "controllers":
         _plant_tables(a, devices)
     if a.only != "plant":

@@ -97,7 +97,9 @@ def main(argv=None) -> int:
     except ImportError:
         raise SystemExit("OOPAO is not installed: make bench-oopao installs it (pip install -e '.[oopao]')")
     rows = [("aobench (this plant)", aobench_loop(args.frames)), ("OOPAO 1.0", oopao_loop(args.frames))]
-    print(f"Closed loop at paper size, mag 9, {args.frames} frames, CPU, torch threads {torch.get_num_threads()}")
+    from .bench import host
+    print(f"Closed loop at paper size, mag 9, {args.frames} frames, CPU, torch threads {torch.get_num_threads()}; "
+          f"host: {host()}")
     print("| simulator | frames/s | setup s (incl. calibration) | residual rms nm (2nd half) | actuators | slopes |")
     print("| --- | --- | --- | --- | --- | --- |")
     for name, r in rows:

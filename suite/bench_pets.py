@@ -19,6 +19,7 @@ from controllers.pets.grid import ActuatorGrid
 from controllers.pets.model import ProbabilisticEnsemble
 from controllers.pets.planner import CEMSettings, Scales, compile_unavailable, plan, plan_reference
 from scenarios import load_scenario
+from .bench import host
 from .calibration import calibrate
 
 __all__ = ["bench_planners", "main"]
@@ -66,7 +67,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     print(f"PETS planning latency per step at paper size (448 actuators, ensemble 3, horizon 2), "
-          f"torch {torch.__version__}, {torch.get_num_threads()} CPU threads")
+          f"torch {torch.__version__}, {torch.get_num_threads()} CPU threads; host: {host()}")
     head = f"{'device':6s} {'settings':28s} {'planner':10s} {'p50 ms':>10s} {'p99 ms':>10s} {'speedup':>8s}"
     print(head)
     print("-" * len(head))
