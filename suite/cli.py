@@ -113,7 +113,7 @@ def cmd_report(a):
         print(f"regress ({a.profile}): " + ("PASSED" if passed else "FAILED: a metric moved past its tolerance"))
         return 0 if passed else 1
     elif a.what == "regress-runs":
-        failed = report.regress_runs(a.profile, _names(a.controllers or []), store, a.jobs)
+        failed = report.regress_runs(a.profile, _names(a.controllers or []), _names(a.skip or []), store, a.jobs)
         if failed:
             from suite.errors import AobenchError
             raise AobenchError(f"regress-runs ({a.profile}): {failed} run(s) failed (listed above)")
@@ -227,6 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--jobs", type=int, default=None, help="parallel runs for what is missing (default: all cores)")
     sp.add_argument("--controllers", nargs="+", default=None,
                     help="regress-runs: only these controllers' runs (space or comma separated)")
+    sp.add_argument("--skip", nargs="+", default=None, metavar="CONTROLLER",
+                    help="regress-runs: leave these controllers' runs out")
     sp.set_defaults(func=cmd_report)
 
     sp = sub.add_parser("telemetry", help="summarise a run's MCAP telemetry file")

@@ -125,12 +125,15 @@ def test_regress_runs_computes_only_the_named_controllers_runs(monkeypatch, tmp_
     from suite.report.plan import regress_specs
     asked = []
     monkeypatch.setattr(report, "ensure", lambda specs, store, jobs, progress: asked.extend(specs) or {})
-    failed = report.regress_runs("ci", ["pets"], RunStore(tmp_path))
+    failed = report.regress_runs("ci", ["pets"], store=RunStore(tmp_path))
     assert asked and {sp.controller for sp in asked} == {"pets"}
     assert asked == [sp for sp in regress_specs("ci") if sp.controller == "pets"]
     assert failed == len(asked)  # ensure returned no run: every one counts as failed
     asked.clear()
-    report.regress_runs("ci", None, RunStore(tmp_path))
+    report.regress_runs("ci", None, store=RunStore(tmp_path))
     assert asked == regress_specs("ci")
+    asked.clear()
+    report.regress_runs("ci", None, ["pets"], RunStore(tmp_path))
+    assert asked == [sp for sp in regress_specs("ci") if sp.controller != "pets"]
     with pytest.raises(AobenchError, match="unknown controller 'pid'"):
-        report.regress_runs("ci", ["pid"], RunStore(tmp_path))
+        report.regress_runs("ci", None, ["pid"], RunStore(tmp_path))

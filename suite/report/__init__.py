@@ -56,15 +56,18 @@ def update_reference(profile: str, reference_dir=None, store=None, jobs=None, pr
     return out
 
 
-def regress_runs(profile: str, controllers=None, store=None, jobs=None, progress=True) -> int:
-    """Compute the missing runs of :func:`regress_specs` (of ``controllers`` only, if given)
-    without comparing; the number of runs that failed. `make regress` then reuses them."""
+def regress_runs(profile: str, controllers=None, skip=(), store=None, jobs=None, progress=True) -> int:
+    """Compute the missing runs of :func:`regress_specs` (of ``controllers`` only, if given;
+    none of ``skip``) without comparing; the number of runs that failed. `make regress` then
+    reuses them."""
     from controllers.base import get_controller
-    for c in controllers or ():
+    for c in [*(controllers or ()), *skip]:
         get_controller(c)  # a typo fails here, before anything runs
-    specs = [sp for sp in regress_specs(profile) if not controllers or sp.controller in controllers]
+    specs = [sp for sp in regress_specs(profile)
+             if (not controllers or sp.controller in controllers) and sp.controller not in skip]
     if not specs:
-        raise AobenchError(f"the {profile} regression has no runs of {', '.join(controllers)}")
+        raise AobenchError(f"the {profile} regression has no runs of {', '.join(controllers or ())} "
+                           f"without {', '.join(skip)}")
     runs = ensure(specs, store or RunStore(), jobs, progress)
     return len(specs) - sum(len(r) for r in runs.values())
 
