@@ -98,6 +98,9 @@ def cmd_report(a):
     from suite import report
     from suite.store import RunStore
     store = RunStore(a.store)
+    if (a.controllers or a.skip) and a.what != "regress-runs":
+        from suite.errors import AobenchError
+        raise AobenchError(f"--controllers and --skip apply to regress-runs only, not to {a.what}")
     if a.what == "tables":
         t = report.make_tables(a.profile, a.out, store, a.jobs, command=f"make tables PROFILE={a.profile}")
         from suite.report.tables import markdown_table

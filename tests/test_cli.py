@@ -43,6 +43,8 @@ def test_scenarios_lists_the_five_paper_scenarios():
     (("run", "mag0", "integrator", "--set", "plant.wfs.magnitud=9"), "unknown key 'plant.wfs.magnitud'; valid keys:"),
     (("run", "mag0", "integrator", "--set", "protocol.frames=\"many\""), "protocol.frames: expected an integer"),
     (("run", "mag0", "integrator", "--set", "controller.gian=0.3"), "unknown setting 'gian' for controller 'integrator'"),
+    (("report", "tables", "--skip", "pets"), "--controllers and --skip apply to regress-runs only"),
+    (("report", "regress-runs", "--controllers", "pid"), "unknown controller 'pid'"),
 ])
 def test_errors_are_one_line_without_traceback(args, message):
     r = aobench(*args)

@@ -137,3 +137,5 @@ def test_regress_runs_computes_only_the_named_controllers_runs(monkeypatch, tmp_
     assert asked == [sp for sp in regress_specs("ci") if sp.controller != "pets"]
     with pytest.raises(AobenchError, match="unknown controller 'pid'"):
         report.regress_runs("ci", None, ["pid"], RunStore(tmp_path))
+    with pytest.raises(AobenchError, match="no runs left"):
+        report.regress_runs("ci", ["pets"], ["pets"], RunStore(tmp_path))

@@ -66,8 +66,8 @@ def regress_runs(profile: str, controllers=None, skip=(), store=None, jobs=None,
     specs = [sp for sp in regress_specs(profile)
              if (not controllers or sp.controller in controllers) and sp.controller not in skip]
     if not specs:
-        raise AobenchError(f"the {profile} regression has no runs of {', '.join(controllers or ())} "
-                           f"without {', '.join(skip)}")
+        raise AobenchError(f"the {profile} regression has no runs left with controllers "
+                           f"{', '.join(controllers or ['(all)'])} and {', '.join(skip) or 'none'} skipped")
     runs = ensure(specs, store or RunStore(), jobs, progress)
     return len(specs) - sum(len(r) for r in runs.values())
 
