@@ -4,6 +4,8 @@ import argparse
 import json
 import sys
 
+from suite.errors import AobenchError
+
 __all__ = ["main"]
 
 
@@ -86,7 +88,6 @@ def cmd_sweep(a):
     out = {"runs": len(specs), "computed": len(rep.done), "reused": len(rep.reused), "failed": rep.failed}
     _print(out, a.json)
     if rep.failed:
-        from suite.errors import AobenchError
         raise AobenchError(f"{len(rep.failed)} of {len(specs)} runs failed (listed above)")
 
 
@@ -99,7 +100,6 @@ def cmd_report(a):
     from suite.store import RunStore
     store = RunStore(a.store)
     if (a.controllers or a.skip) and a.what != "regress-runs":
-        from suite.errors import AobenchError
         raise AobenchError(f"--controllers and --skip apply to regress-runs only, not to {a.what}")
     if a.what == "tables":
         t = report.make_tables(a.profile, a.out, store, a.jobs, command=f"make tables PROFILE={a.profile}")
@@ -118,7 +118,6 @@ def cmd_report(a):
     elif a.what == "regress-runs":
         failed = report.regress_runs(a.profile, _names(a.controllers or []), _names(a.skip or []), store, a.jobs)
         if failed:
-            from suite.errors import AobenchError
             raise AobenchError(f"regress-runs ({a.profile}): {failed} run(s) failed (listed above)")
         print(f"regress-runs ({a.profile}): every run is in the store")
     else:  # update-reference
@@ -255,7 +254,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from suite.errors import AobenchError
     try:
         rc = args.func(args)
     except AobenchError as e:
