@@ -4,8 +4,9 @@ straightforward reference, measured in the same run on the same inputs.
 448 actuators on the 24 × 24 grid, horizon 2, float32, an untrained ensemble of 3 with the
 controller's layers (linear skip included; latency does not depend on the weights), at the
 paper's settings (2000 particles, 2001 as a multiple of the 3 members, 200 elites, 20
-iterations) and the ``quick`` profile's (1200 / 40 / 10). CUDA rows appear when a device
-is available.
+iterations) and the ``quick`` profile's (1200 / 40 / 10); ``fast modal`` is the fast planner
+with ``controller.reward = "modal"`` (the KL coefficients of r̂, one matrix product more per
+step). CUDA rows appear when a device is available.
 """
 
 import argparse
@@ -15,6 +16,7 @@ import time
 import numpy as np
 import torch
 
+from controllers.pets.controller import modal_reward_map
 from controllers.pets.grid import ActuatorGrid
 from controllers.pets.model import ProbabilisticEnsemble
 from controllers.pets.planner import CEMSettings, Scales, compile_unavailable, plan, plan_reference
@@ -31,7 +33,7 @@ SETTINGS = (("paper 2000/200/20", 2000, 200, 20), ("quick 1200/40/10", 1200, 40,
 
 def bench_planners(planners: dict, device: str, particles: int, elites: int, iterations: int, repeats: int,
                    profile="paper") -> dict:
-    """Seconds per planning step {name: (repeats,)} of each {name: (planner, compiled)} on the
+    """Seconds per planning step {name: (repeats,)} of each {name: (planner, compiled, modal)} on the
     calibrated actuator grid of ``profile``, the planners taking turns step by step (a shared
     machine's slow spells then fall on all of them alike; a first round warms up and compiles)."""
     dev = torch.device(device)
@@ -45,15 +47,16 @@ def bench_planners(planners: dict, device: str, particles: int, elites: int, ite
     state = torch.randn(1, 8, side, side, generator=gen, device=dev)
     prev = torch.zeros(1, calib.n_actuators, device=dev)
     cfg = CEMSettings.for_ensemble(particles, 3, elites, iterations, 2)
+    modal_map = modal_reward_map(grid, calib.tensor("kl_basis", dev, torch.float64))
     out = {name: [] for name in planners}
     with torch.inference_mode():
         for i in range(repeats + 1):  # the first round warms up
-            for name, (planner, compiled) in planners.items():
+            for name, (planner, compiled, modal) in planners.items():
                 if dev.type == "cuda":
                     torch.cuda.synchronize()
                 t0 = time.perf_counter()
                 planner(model, grid, proj, state, prev, Scales(1.0, 1.0, 1.0),
-                        dataclasses.replace(cfg, compiled=compiled), gen)
+                        dataclasses.replace(cfg, compiled=compiled), gen, modal_map if modal else None)
                 if dev.type == "cuda":
                     torch.cuda.synchronize()
                 if i:
@@ -75,9 +78,10 @@ def main(argv=None):
         repeats = a.repeats if dev == "cpu" else 50
         why = compile_unavailable(dev)
         for label, particles, elites, iterations in SETTINGS:
-            planners = {"reference": (plan_reference, False), "fast": (plan, False)}
+            planners = {"reference": (plan_reference, False, False), "fast": (plan, False, False),
+                        "fast modal": (plan, False, True)}
             if why is None:
-                planners["compiled"] = (plan, True)
+                planners["compiled"] = (plan, True, False)
             times = bench_planners(planners, dev, particles, elites, iterations, repeats)
             for name, t in times.items():
                 speed = f"{np.median(times['reference']) / np.median(t):7.2f}×"

@@ -9,8 +9,9 @@ import torch
 from controllers.pets import planner
 from controllers.pets.grid import ActuatorGrid
 from controllers.pets.model import ProbabilisticEnsemble
-from controllers.pets.controller import state_images
-from controllers.pets.planner import CEMSettings, Scales, _noise, _sample, cem, plan, plan_reference
+from controllers.pets.controller import modal_reward_map, state_images
+from controllers.pets.planner import (CEMSettings, ModalSampling, Scales, _noise, _sample, cem, frame_reward, plan,
+                                     plan_reference)
 from controllers.pets.train import gaussian_nll, train_ensemble
 from scenarios import load_scenario
 from suite.calibration import calibrate
@@ -92,18 +93,39 @@ def test_sampled_actions_lie_in_the_control_space():
     assert float((v @ p.T).norm()) < float(v.norm())
 
 
+def test_modal_sampling_spreads_the_opd_evenly_over_the_modes_with_the_voltage_samplings_total():
+    """ci calibration: projected i.i.d. unit voltages put most of their OPD variance in the low
+    modes (mode k: ‖B⁺_k‖²); unit ModalSampling coefficients put the same total in every mode."""
+    calib = calibrate(load_scenario("mag0", "ci"))
+    kl = calib.tensor("kl_basis", dtype=torch.float64)
+    inverse = torch.linalg.pinv(kl)
+    voltage_var = inverse.pow(2).sum(1)  # OPD variance per mode of P·ε, ε i.i.d. unit voltages
+    modes = ModalSampling.from_kl(kl, torch.float64)
+    modal_var = (inverse @ modes.basis).pow(2).sum(1)  # of basis·c, c i.i.d. unit
+    torch.testing.assert_close(modal_var, torch.full_like(modal_var, float(voltage_var.mean())))
+    assert float(voltage_var[:2].mean() / voltage_var[-5:].mean()) > 100
+    torch.testing.assert_close(modes.inverse @ modes.basis, torch.eye(calib.n_modes, dtype=torch.float64))
+
+
 def test_fast_plan_equals_the_reference_plan():
     torch.manual_seed(0)
     model = ProbabilisticEnsemble(3, linear_skip=True)
     state = torch.randn(2, 8, SIDE, SIDE)
     prev = torch.randn(2, SIDE * SIDE) * 0.1
-    for horizon, averaged, propagation in ((2, True, "mean"), (2, False, "common"), (3, True, "particle")):
+    reward_map = torch.randn(SIDE * SIDE, 5)
+    modes = ModalSampling.from_kl(torch.randn(SIDE * SIDE, 12, dtype=torch.float64))
+    prev_in_span = prev @ modes.inverse.T @ modes.basis.T
+    for horizon, averaged, propagation, weights, sampling in (
+            (2, True, "mean", None, None), (2, False, "common", None, None), (3, True, "particle", None, None),
+            (2, True, "mean", reward_map, None), (2, True, "mean", reward_map, modes)):
         cfg = CEMSettings.for_ensemble(150, 3, 15, 3, horizon, averaged=averaged, propagation=propagation)
-        args = (model, GRID, torch.eye(SIDE * SIDE), state, prev, Scales(1.0, 2.0, 0.5), cfg)
+        args = (model, GRID, torch.eye(SIDE * SIDE), state, prev if sampling is None else prev_in_span,
+                Scales(1.0, 2.0, 0.5), cfg)
         with torch.inference_mode():
-            fast = plan(*args, torch.Generator().manual_seed(3))
-            ref = plan_reference(*args, torch.Generator().manual_seed(3))
+            fast, ref = (p(*args, torch.Generator().manual_seed(3), weights, sampling) for p in (plan, plan_reference))
         torch.testing.assert_close(fast, ref, atol=1e-5, rtol=1e-4)
+        if sampling is not None:  # the plan stays in the basis's span
+            torch.testing.assert_close(fast @ modes.inverse.T @ modes.basis.T, fast, atol=1e-4, rtol=1e-4)
 
 
 @pytest.mark.parametrize("propagation", ["mean", "particle"])
@@ -205,6 +227,21 @@ def test_the_reward_is_quadratic_for_small_dm_errors_and_not_monotone_for_large_
     assert rows[10000]["reward_um2"] > rows[1000]["reward_um2"]
 
 
+def test_the_modal_reward_is_minus_the_squared_kl_coefficients_and_the_voltage_reward_favours_high_modes():
+    """ci calibration: for r = B·m the modal reward is −‖m‖² (each KL mode 1 m of pupil rms),
+    whatever the mode; the paper's voltage reward −‖B·m‖² weighs the last mode over 1000×
+    more than tip-tilt for the same OPD (the reason PETS's reward and Strehl disagree)."""
+    cal = calibrate(load_scenario("mag0", "ci"))
+    grid = ActuatorGrid(cal.actuator_index, cal.n_side)
+    modes = torch.randn(4, cal.n_modes, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    images = grid.to_image((modes @ cal.tensor("kl_basis", dtype=torch.float64).T).float())
+    reward_map = modal_reward_map(grid, cal.tensor("kl_basis", dtype=torch.float64))
+    torch.testing.assert_close(frame_reward(images, grid, reward_map), -modes.pow(2).sum(1).float(), rtol=1e-4, atol=1e-4)
+    unit = grid.to_image(cal.tensor("kl_basis").T)  # (n_modes, H, W): 1 m rms each
+    voltage = -frame_reward(unit, grid)
+    assert float(voltage[-1] / voltage[0]) > 1000
+
+
 def test_the_residual_split_adds_up_and_its_replay_reproduces_the_stored_reward():
     """Replaying a stored integrator run's commands in a fresh plant gives back its reward
     (within 3 %), and correctable² + rest² = residual² (orthogonal least-squares split)."""
@@ -213,6 +250,11 @@ def test_the_residual_split_adds_up_and_its_replay_reproduces_the_stored_reward(
     assert abs(r["reward_um2"] - r["stored_reward_um2"]) < 0.03 * abs(r["stored_reward_um2"])
     assert abs(r["correctable_nm"] ** 2 + r["rest_nm"] ** 2 - r["residual_nm"] ** 2) < 0.01 * r["residual_nm"] ** 2
     assert 0 < r["correctable_nm"] < r["residual_nm"]
+    # the KL groups' true errors make up the correctable part (the 67 modes span nearly all
+    # of the 69 actuators' surfaces), and the voltage reward is nearly all in modes 31–67
+    true2 = sum(m["true_nm"] ** 2 for m in r["modes"])
+    assert 0.95 * r["correctable_nm"] ** 2 < true2 <= 1.01 * r["correctable_nm"] ** 2
+    assert r["modes"][-1]["reward_share"] > 0.9 > r["modes"][0]["reward_share"]
 
 
 def test_the_closed_loop_radius_of_an_integrator_is_the_root_of_its_gain():
@@ -262,4 +304,17 @@ def test_compile_without_a_cpu_compiler_is_a_clear_error(monkeypatch):
     s = load_scenario("mag0", "ci")
     settings = controller_settings(PETS, {**s.controllers.get("pets", {}), "compile": True}, {"integrator_gain": 0.5})
     with pytest.raises(ConfigError, match="controllers.pets.compile: torch.compile on CPU needs a C.. compiler"):
+        PETS().reset(calibrate(s), torch.Generator().manual_seed(0), settings)
+
+
+def test_an_unknown_reward_or_sampling_is_a_clear_error():
+    from controllers.base import controller_settings
+    from controllers.pets.controller import PETS
+    from suite.errors import ConfigError
+    s = load_scenario("mag0", "ci")
+    settings = controller_settings(PETS, {**s.controllers.get("pets", {}), "reward": "strehl"}, {"integrator_gain": 0.5})
+    with pytest.raises(ConfigError, match="controllers.pets.reward: 'strehl'; valid choices: voltage, modal"):
+        PETS().reset(calibrate(s), torch.Generator().manual_seed(0), settings)
+    settings = controller_settings(PETS, {**s.controllers.get("pets", {}), "sampling": "kl"}, {"integrator_gain": 0.5})
+    with pytest.raises(ConfigError, match="controllers.pets.sampling: 'kl'; valid choices: voltage, modal"):
         PETS().reset(calibrate(s), torch.Generator().manual_seed(0), settings)

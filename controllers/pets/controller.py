@@ -18,12 +18,19 @@ from suite.errors import ConfigError
 from ..base import Controller, Observation, register
 from .grid import ActuatorGrid
 from .model import ProbabilisticEnsemble
-from .planner import CEMSettings, Scales, compile_unavailable, plan
+from .planner import CEMSettings, ModalSampling, Scales, compile_unavailable, plan
 from .train import train_ensemble
 
 __all__ = ["PETS"]
 
 HISTORY = 4  # m = k = 4 frames of commands and of residual voltages (the paper's table 2)
+#: ``reward``, what the planner minimises: ``voltage`` the paper's −‖C·w‖² (C = B(DB)⁺,
+#: SPEC §4), whose voltages weigh a KL mode by its voltage norm per m of OPD (at ci 3 for
+#: tip-tilt, 220 for the last mode); ``modal`` −‖B⁺C·w‖² = −‖(DB)⁺w‖², the residual's KL
+#: coefficients (pupil rms in m each: the WFS's estimate of the residual variance that
+#: Maréchal's Strehl depends on). ``sampling``, how CEM draws actions: ``voltage`` i.i.d. per
+#: actuator, projected with P (the paper's); ``modal`` i.i.d. KL coefficients (ModalSampling).
+SPACES = ("voltage", "modal")
 
 
 @register
@@ -37,18 +44,25 @@ class PETS(Controller):
                 "horizon": 2, "init_std": 1.0, "epochs": 40, "batch_size": 64, "lr": 1e-3,
                 "window": 8000, "explore_std_m": 50e-9, "first_episode": "integrator", "integrator_gain": 0.0,
                 "action_input": True, "propagation": "mean", "predict_change": True, "linear_skip": True,
-                "member_average": True, "compile": False}
+                "member_average": True, "compile": False, "reward": "voltage",
+                "sampling": "voltage"}
 
     def reset(self, calibration, rng, settings, device="cpu", dtype=torch.float32, batch=1):
         super().reset(calibration, rng, settings, device, dtype, batch)
         s = settings
         if s["first_episode"] not in ("random", "integrator"):
             raise ConfigError(f"controllers.pets.first_episode: {s['first_episode']!r}; valid choices: integrator, random")
+        for key in ("reward", "sampling"):
+            if s[key] not in SPACES:
+                raise ConfigError(f"controllers.pets.{key}: {s[key]!r}; valid choices: {', '.join(SPACES)}")
         if s["compile"] and (why := compile_unavailable(device)):
             raise ConfigError(f"controllers.pets.compile: {why}; set it to false")
         self.C = calibration.tensor("reconstructor", device, dtype)
         self.P = calibration.tensor("projector", device, dtype)
         self.grid = ActuatorGrid(calibration.actuator_index, calibration.n_side, device, dtype)
+        kl = calibration.tensor("kl_basis", device, torch.float64)
+        self.reward_map = None if s["reward"] == "voltage" else modal_reward_map(self.grid, kl)
+        self.sampling = None if s["sampling"] == "voltage" else ModalSampling.from_kl(kl, dtype)
         self.cem = CEMSettings.for_ensemble(int(s["particles"]), int(s["members"]), int(s["elites"]),
                                             int(s["iterations"]), int(s["horizon"]), float(s["init_std"]),
                                             propagation=str(s["propagation"]), averaged=bool(s["member_average"]),
@@ -90,7 +104,8 @@ class PETS(Controller):
         r = torch.stack(self.residuals, 1)  # r_t … r_{t−3}
         state = state_images(self.grid, v, r, self.scales)
         with torch.inference_mode():
-            return plan(self.model, self.grid, self.P, state, self.action, self.scales, self.cem, self.rng)
+            return plan(self.model, self.grid, self.P, state, self.action, self.scales, self.cem, self.rng,
+                        self.reward_map, self.sampling)
 
     # -- learning ----------------------------------------------------------------
     def _dataset(self):
@@ -138,6 +153,12 @@ def state_images(grid: ActuatorGrid, commands: torch.Tensor, residuals: torch.Te
     increments = commands[:, :3] - commands[:, 1:]
     return torch.cat([grid.to_image(commands[:, :1]) / scales.command, grid.to_image(increments) / scales.action,
                       grid.to_image(residuals) / scales.residual], 1)
+
+
+def modal_reward_map(grid: ActuatorGrid, kl_basis: torch.Tensor) -> torch.Tensor:
+    """B⁺ of the KL basis B (n_act, n_modes), float64, laid out for the planner's ``reward_map``
+    (H·W, n_modes): flat residual images · map = their KL coefficients (m of pupil rms each)."""
+    return grid.to_image(torch.linalg.pinv(kl_basis).to(grid.mask.dtype)).flatten(-2).T.contiguous()
 
 
 def _rms(x: torch.Tensor) -> float:

@@ -6,7 +6,9 @@ is a command increment a_t (v_t = v_{t−1} + a_t), sampled as a vector (…, n_
 onto the control space with P, laid out on the grid. Each candidate action sequence
 propagates through every member (``averaged``; else particle j through member j mod E) for
 the whole horizon, r̂_{t+1} from N(μ_θ, σ²_θ)(s_t, a_t) as ``propagation`` says. Reward
-−Σ_h ‖r̂_{t+h}‖², averaged over the members. The elites (highest reward) refit the sampling
+−Σ_h ‖r̂_{t+h}‖² (the paper's, on the residual voltages), or with a ``reward_map`` M
+(H·W, K) −Σ_h ‖M^T r̂_{t+h}‖² (e.g. the KL coefficients of the residual), averaged over the
+members. The elites (highest reward) refit the sampling
 mean and standard deviation; the final mean's first action is returned. Rewards are
 computed in normalised units (the ranking is the same).
 
@@ -28,7 +30,7 @@ import torch
 from .grid import ActuatorGrid
 from .model import ProbabilisticEnsemble
 
-__all__ = ["CEMSettings", "Scales", "cem", "compile_unavailable", "plan", "plan_reference"]
+__all__ = ["CEMSettings", "ModalSampling", "Scales", "cem", "compile_unavailable", "frame_reward", "plan", "plan_reference"]
 
 
 @dataclass(frozen=True)
@@ -78,10 +80,11 @@ class Scales:
 
 
 def _sample(mu, std, n_particles, generator, projector):
-    """Actions (B, P, T, n_act) ~ N(μ, σ²) projected with P; μ, σ (B, T, n_act)."""
+    """Samples (B, P, T, n) ~ N(μ, σ²), projected with ``projector`` (n, n) unless None; μ, σ (B, T, n)."""
     eps = torch.randn(mu.shape[0], n_particles, *mu.shape[1:], generator=generator,
                       device=mu.device, dtype=mu.dtype)
-    return (mu.unsqueeze(1) + std.unsqueeze(1) * eps) @ projector.T
+    x = mu.unsqueeze(1) + std.unsqueeze(1) * eps
+    return x if projector is None else x @ projector.T
 
 
 def _refit(actions, reward, n_elites, min_std):
@@ -91,13 +94,43 @@ def _refit(actions, reward, n_elites, min_std):
 
 
 def cem(reward_fn, mu: torch.Tensor, cfg: CEMSettings, generator: torch.Generator,
-        projector: torch.Tensor) -> torch.Tensor:
-    """Cross-entropy maximisation of reward_fn(actions (B, P, T, n)) → (B, P) from mean μ (B, T, n)."""
+        projector: torch.Tensor | None) -> torch.Tensor:
+    """Cross-entropy maximisation of reward_fn(samples (B, P, T, n)) → (B, P) from mean μ (B, T, n)."""
     std = torch.full_like(mu, cfg.init_std)
     for _ in range(cfg.iterations):
         actions = _sample(mu, std, cfg.candidates, generator, projector)
         mu, std = _refit(actions, reward_fn(actions), cfg.elites, cfg.min_std)
     return mu
+
+
+@dataclass(frozen=True)
+class ModalSampling:
+    """CEM sampling in KL coefficients: actions c·basisᵀ with i.i.d. coefficients c (…, K),
+    so that every mode gets the same OPD spread. ``basis`` (n_act, K) is the KL basis B
+    scaled so that unit coefficients carry the same total OPD variance as unit i.i.d.
+    voltages projected with P (the default sampling); ``inverse`` (K, n_act) its pseudo-inverse."""
+
+    basis: torch.Tensor
+    inverse: torch.Tensor
+
+    @classmethod
+    def from_kl(cls, kl_basis: torch.Tensor, dtype=torch.float32) -> "ModalSampling":
+        """From B (n_act, K), float64: mode k of projected unit voltages has variance ‖B⁺_k‖²."""
+        inverse = torch.linalg.pinv(kl_basis)
+        scale = float(inverse.pow(2).sum().div(inverse.shape[0]).sqrt())
+        return cls((kl_basis * scale).to(dtype), (inverse / scale).to(dtype))
+
+
+def _plan_first_action(reward_fn, previous_action, scales, cfg, generator, projector, sampling):
+    """CEM over normalised action sequences (B, P, T, n_act) for ``reward_fn``; the first action
+    (B, n_act) in m. ``sampling`` None: i.i.d. per actuator, projected with P; else a
+    :class:`ModalSampling`."""
+    mu = _initial_mean(previous_action, scales, cfg)
+    if sampling is None:
+        return cem(reward_fn, mu, cfg, generator, projector)[:, 0] * scales.action
+    decode = lambda c: c @ sampling.basis.T
+    mu = cem(lambda c: reward_fn(decode(c)), mu @ sampling.inverse.T, cfg, generator, None)
+    return decode(mu[:, 0]) * scales.action
 
 
 #: on CPU, one pass of the network takes about this many pixels (particles × members ×
@@ -122,9 +155,19 @@ def _compiled_network_head():
     return torch.compile(_network_head, dynamic=False)
 
 
+def frame_reward(residual: torch.Tensor, grid: ActuatorGrid, reward_map: torch.Tensor | None = None) -> torch.Tensor:
+    """One frame's reward (…,) of residual images (…, H, W): −‖r‖² over the actuators, or
+    with ``reward_map`` (H·W, K), zero off the actuators, −‖M^T r‖²."""
+    if reward_map is None:
+        return -(residual * grid.mask).pow(2).sum(dim=(-2, -1))
+    return -(residual.flatten(-2) @ reward_map).pow(2).sum(-1)
+
+
 def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tensor, state: torch.Tensor,
-         previous_action: torch.Tensor, scales: Scales, cfg: CEMSettings, generator: torch.Generator) -> torch.Tensor:
-    """First action a_t (B, n_act) in m of the CEM plan from the normalised state (B, 8, H, W)."""
+         previous_action: torch.Tensor, scales: Scales, cfg: CEMSettings, generator: torch.Generator,
+         reward_map: torch.Tensor | None = None, sampling: ModalSampling | None = None) -> torch.Tensor:
+    """First action a_t (B, n_act) in m of the CEM plan from the normalised state (B, 8, H, W);
+    ``reward_map`` as in :func:`frame_reward`, ``sampling`` as in :class:`ModalSampling`."""
     b, e = state.shape[0], model.members
     n = _particles_per_member(cfg, e)  # CEMSettings.for_ensemble makes it exact
     hw = (grid.n_side, grid.n_side)
@@ -156,7 +199,7 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
                 pre = per_loop(model.first_partial(torch.cat([s, a.unsqueeze(2)], 2), range(9), bias=True), c)
             mean, logvar = head(model, pre.flatten(0, 1), noise[k] is not None)
             nxt = per_loop(_next(mean, logvar, noise[k]), c) + (nxt if model.predicts_change else 0.0)
-            reward -= (nxt.flatten(0, 1) * grid.mask).pow(2).sum(dim=(-2, -1))
+            reward += frame_reward(nxt.flatten(0, 1), grid, reward_map)
             if cfg.horizon > 2:
                 s = _advance(s if k else members(state).repeat_interleave(c, 0), a, nxt.flatten(0, 1), ratio)
         return per_loop(reward, c)
@@ -171,7 +214,7 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
                   for i in range(0, n, step)]
         return _rank_reward(torch.cat(chunks, 1).flatten(0, 1), b, cfg)
 
-    return cem(reward_fn, _initial_mean(previous_action, scales, cfg), cfg, generator, projector)[:, 0] * scales.action
+    return _plan_first_action(reward_fn, previous_action, scales, cfg, generator, projector, sampling)
 
 
 def _particles_per_member(cfg, e):
@@ -221,7 +264,8 @@ def _advance(state, a, nxt, ratio):
 
 def plan_reference(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tensor, state: torch.Tensor,
                    previous_action: torch.Tensor, scales: Scales, cfg: CEMSettings,
-                   generator: torch.Generator) -> torch.Tensor:
+                   generator: torch.Generator, reward_map: torch.Tensor | None = None,
+                   sampling: ModalSampling | None = None) -> torch.Tensor:
     """The same plan, straightforwardly: every particle's full input through its member, one member at a time."""
     b, e = state.shape[0], model.members
     n = _particles_per_member(cfg, e)
@@ -239,8 +283,8 @@ def plan_reference(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: 
                 mean, logvar = model.member_forward(m, torch.cat([s, a.unsqueeze(2)], 2)[:, 0])
                 nxt = _next(mean, logvar, None if noise[k] is None else noise[k][:, m])
                 nxt = (nxt + s[:, 0, 4] if model.predicts_change else nxt).unsqueeze(1)
-                reward[:, m] -= (nxt[:, 0] * grid.mask).pow(2).sum(dim=(-2, -1))
+                reward[:, m] += frame_reward(nxt[:, 0], grid, reward_map)
                 s = _advance(s, a, nxt, ratio)
         return _rank_reward(reward, b, cfg)
 
-    return cem(reward_fn, _initial_mean(previous_action, scales, cfg), cfg, generator, projector)[:, 0] * scales.action
+    return _plan_first_action(reward_fn, previous_action, scales, cfg, generator, projector, sampling)
