@@ -236,7 +236,8 @@ def test_the_modal_reward_is_minus_the_squared_kl_coefficients_and_the_voltage_r
     modes = torch.randn(4, cal.n_modes, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     images = grid.to_image((modes @ cal.tensor("kl_basis", dtype=torch.float64).T).float())
     reward_map = modal_reward_map(grid, cal.tensor("kl_basis", dtype=torch.float64))
-    torch.testing.assert_close(frame_reward(images, grid, reward_map), -modes.pow(2).sum(1).float(), rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(frame_reward(images, grid, reward_map), -modes.pow(2).sum(1).float(),
+                               rtol=1e-4, atol=1e-4)
     unit = grid.to_image(cal.tensor("kl_basis").T)  # (n_modes, H, W): 1 m rms each
     voltage = -frame_reward(unit, grid)
     assert float(voltage[-1] / voltage[0]) > 1000
@@ -312,9 +313,7 @@ def test_an_unknown_reward_or_sampling_is_a_clear_error():
     from controllers.pets.controller import PETS
     from suite.errors import ConfigError
     s = load_scenario("mag0", "ci")
-    settings = controller_settings(PETS, {**s.controllers.get("pets", {}), "reward": "strehl"}, {"integrator_gain": 0.5})
-    with pytest.raises(ConfigError, match="controllers.pets.reward: 'strehl'; valid choices: voltage, modal"):
-        PETS().reset(calibrate(s), torch.Generator().manual_seed(0), settings)
-    settings = controller_settings(PETS, {**s.controllers.get("pets", {}), "sampling": "kl"}, {"integrator_gain": 0.5})
-    with pytest.raises(ConfigError, match="controllers.pets.sampling: 'kl'; valid choices: voltage, modal"):
-        PETS().reset(calibrate(s), torch.Generator().manual_seed(0), settings)
+    for key, value in (("reward", "strehl"), ("sampling", "kl")):
+        settings = controller_settings(PETS, {**s.controllers.get("pets", {}), key: value}, {"integrator_gain": 0.5})
+        with pytest.raises(ConfigError, match=f"controllers.pets.{key}: '{value}'; valid choices: voltage, modal"):
+            PETS().reset(calibrate(s), torch.Generator().manual_seed(0), settings)

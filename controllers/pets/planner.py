@@ -8,9 +8,9 @@ propagates through every member (``averaged``; else particle j through member j 
 the whole horizon, r̂_{t+1} from N(μ_θ, σ²_θ)(s_t, a_t) as ``propagation`` says. Reward
 −Σ_h ‖r̂_{t+h}‖² (the paper's, on the residual voltages), or with a ``reward_map`` M
 (H·W, K) −Σ_h ‖M^T r̂_{t+h}‖² (e.g. the KL coefficients of the residual), averaged over the
-members. The elites (highest reward) refit the sampling
-mean and standard deviation; the final mean's first action is returned. Rewards are
-computed in normalised units (the ranking is the same).
+members. The elites (highest reward) refit the sampling mean and standard deviation
+(per actuator, or per KL coefficient with :class:`ModalSampling`); the final mean's first
+action is returned. Rewards are computed in normalised units (the ranking is the same).
 
 ``plan`` is the fast path: all members in one grouped call, the state's part of the
 first convolution computed once per member for every particle, at the second step only
@@ -30,7 +30,8 @@ import torch
 from .grid import ActuatorGrid
 from .model import ProbabilisticEnsemble
 
-__all__ = ["CEMSettings", "ModalSampling", "Scales", "cem", "compile_unavailable", "frame_reward", "plan", "plan_reference"]
+__all__ = ["CEMSettings", "ModalSampling", "Scales", "cem", "compile_unavailable", "frame_reward", "plan",
+           "plan_reference"]
 
 
 @dataclass(frozen=True)
