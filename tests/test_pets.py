@@ -82,6 +82,23 @@ def test_cem_finds_the_optimum_of_a_known_quadratic():
     assert float((mu - target).abs().max()) < 0.05
 
 
+def test_where_the_reward_is_flat_cem_returns_its_initial_mean_plus_a_random_walk():
+    """In a direction the reward does not weigh, each iteration moves the sampling mean by the
+    mean of K draws that were not selected on it: the plan is the initial mean (the previous
+    action, or 0 without ``warm_start``) plus noise of rms σ·√(iterations / elites)."""
+    b, n, half = 256, 20, 10
+    cfg = CEMSettings(particles=200, elites=20, iterations=10, horizon=2)
+    walk = (cfg.iterations / cfg.elites) ** 0.5
+    reward = lambda a: -(a[..., :half] ** 2).sum(dim=(-2, -1))  # the last 10 coordinates are flat
+    for warm, centre in ((True, 3.0), (False, 0.0)):
+        a = planner._plan_first_action(reward, torch.full((b, n), 3.0), Scales(1.0, 1.0, 1.0),
+                                       dataclasses.replace(cfg, warm_start=warm), torch.Generator().manual_seed(0),
+                                       None, None)
+        flat = a[:, half:] - centre
+        assert abs(float(flat.mean())) < 0.1
+        assert 0.8 * walk < float(flat.pow(2).mean().sqrt()) < 1.2 * walk
+
+
 def test_sampled_actions_lie_in_the_control_space():
     calib = calibrate(load_scenario("mag0", "ci"))
     p = torch.as_tensor(calib.projector, dtype=torch.float32)
@@ -245,8 +262,10 @@ def test_the_modal_reward_is_minus_the_squared_kl_coefficients_and_the_voltage_r
 
 def test_the_residual_split_adds_up_and_its_replay_reproduces_the_stored_reward():
     """Replaying a stored integrator run's commands in a fresh plant gives back its reward
-    (within 3 %), and correctable² + rest² = residual² (orthogonal least-squares split)."""
+    (within 3 %), correctable² + rest² = residual² (orthogonal least-squares split), and the
+    command's increment per KL group is the gain times the WFS's view."""
     from controllers.pets.probe import residual_split
+    from suite.store import RunSpec, RunStore, default_store_root
     r = residual_split("integrator")
     assert abs(r["reward_um2"] - r["stored_reward_um2"]) < 0.03 * abs(r["stored_reward_um2"])
     assert abs(r["correctable_nm"] ** 2 + r["rest_nm"] ** 2 - r["residual_nm"] ** 2) < 0.01 * r["residual_nm"] ** 2
@@ -256,6 +275,11 @@ def test_the_residual_split_adds_up_and_its_replay_reproduces_the_stored_reward(
     true2 = sum(m["true_nm"] ** 2 for m in r["modes"])
     assert 0.95 * r["correctable_nm"] ** 2 < true2 <= 1.01 * r["correctable_nm"] ** 2
     assert r["modes"][-1]["reward_share"] > 0.9 > r["modes"][0]["reward_share"]
+    # the integrator's increment is −g·C·w, and C·w lies in the KL modes' span: per group its
+    # size is the gain times the WFS's view (to the 0.1 nm rounding and the replay's 1.5 %)
+    gain = RunStore(default_store_root()).get(RunSpec("mag0", "integrator", "ci", 0, settings={})).summary["gain"]
+    for m in r["modes"]:
+        assert abs(m["increment_nm"] - gain * m["seen_nm"]) < 0.02 * gain * m["seen_nm"] + 0.1
 
 
 def test_the_closed_loop_radius_of_an_integrator_is_the_root_of_its_gain():
@@ -308,12 +332,13 @@ def test_compile_without_a_cpu_compiler_is_a_clear_error(monkeypatch):
         PETS().reset(calibrate(s), torch.Generator().manual_seed(0), settings)
 
 
-def test_an_unknown_reward_or_sampling_is_a_clear_error():
+def test_an_unknown_reward_sampling_or_initial_mean_is_a_clear_error():
     from controllers.base import controller_settings
     from controllers.pets.controller import PETS
     from suite.errors import ConfigError
     s = load_scenario("mag0", "ci")
-    for key, value in (("reward", "strehl"), ("sampling", "kl")):
+    for key, value, valid in (("reward", "strehl", "voltage, modal"), ("sampling", "kl", "voltage, modal"),
+                              ("initial_mean", "last", "previous, zero")):
         settings = controller_settings(PETS, {**s.controllers.get("pets", {}), key: value}, {"integrator_gain": 0.5})
-        with pytest.raises(ConfigError, match=f"controllers.pets.{key}: '{value}'; valid choices: voltage, modal"):
+        with pytest.raises(ConfigError, match=f"controllers.pets.{key}: '{value}'; valid choices: {valid}"):
             PETS().reset(calibrate(s), torch.Generator().manual_seed(0), settings)

@@ -31,6 +31,9 @@ HISTORY = 4  # m = k = 4 frames of commands and of residual voltages (the paper'
 #: Maréchal's Strehl depends on). ``sampling``, how CEM draws actions: ``voltage`` i.i.d. per
 #: actuator, projected with P (the paper's); ``modal`` i.i.d. KL coefficients (ModalSampling).
 SPACES = ("voltage", "modal")
+#: where each step's CEM starts: ``previous`` the previous action a_{t−1} (the paper's), ``zero``
+#: no change
+INITIAL_MEANS = ("previous", "zero")
 
 
 @register
@@ -45,7 +48,7 @@ class PETS(Controller):
                 "window": 8000, "explore_std_m": 50e-9, "first_episode": "integrator", "integrator_gain": 0.0,
                 "action_input": True, "propagation": "mean", "predict_change": True, "linear_skip": True,
                 "member_average": True, "compile": False, "reward": "voltage",
-                "sampling": "voltage"}
+                "sampling": "voltage", "initial_mean": "previous"}
 
     def reset(self, calibration, rng, settings, device="cpu", dtype=torch.float32, batch=1):
         super().reset(calibration, rng, settings, device, dtype, batch)
@@ -55,6 +58,9 @@ class PETS(Controller):
         for key in ("reward", "sampling"):
             if s[key] not in SPACES:
                 raise ConfigError(f"controllers.pets.{key}: {s[key]!r}; valid choices: {', '.join(SPACES)}")
+        if s["initial_mean"] not in INITIAL_MEANS:
+            raise ConfigError(f"controllers.pets.initial_mean: {s['initial_mean']!r}; valid choices: "
+                              f"{', '.join(INITIAL_MEANS)}")
         if s["compile"] and (why := compile_unavailable(device)):
             raise ConfigError(f"controllers.pets.compile: {why}; set it to false")
         self.C = calibration.tensor("reconstructor", device, dtype)
@@ -66,7 +72,7 @@ class PETS(Controller):
         self.cem = CEMSettings.for_ensemble(int(s["particles"]), int(s["members"]), int(s["elites"]),
                                             int(s["iterations"]), int(s["horizon"]), float(s["init_std"]),
                                             propagation=str(s["propagation"]), averaged=bool(s["member_average"]),
-                                            compiled=bool(s["compile"]))
+                                            compiled=bool(s["compile"]), warm_start=s["initial_mean"] == "previous")
         n_act = calibration.n_actuators
         zero = torch.zeros(batch, n_act, device=device, dtype=dtype)
         self.command, self.action = zero, zero

@@ -43,6 +43,9 @@ class CEMSettings:
     init_std: float = 1.0  # initial sampling std of the action, in units of the action scale
     min_std: float = 1e-3
     propagation: str = "mean"  # how r̂ is drawn from N(μ, σ²): particle, common or mean (see _noise)
+    #: where each control step's CEM starts, for every action of the horizon: True the
+    #: previous action a_{t−1} (the paper's), False no change (0)
+    warm_start: bool = True
     members: int = 1
     #: True: each candidate action sequence propagates through every member (E particles) and
     #: is ranked by their mean reward (Chua et al.'s TS with one particle per member), so
@@ -238,7 +241,8 @@ def _rank_reward(reward, b, cfg):
 
 
 def _initial_mean(previous_action, scales, cfg):
-    return (previous_action / scales.action).unsqueeze(1).expand(-1, cfg.horizon, -1).contiguous()
+    mu = (previous_action / scales.action).unsqueeze(1).expand(-1, cfg.horizon, -1).contiguous()
+    return mu if cfg.warm_start else torch.zeros_like(mu)
 
 
 def _noise(b, n, e, horizon, hw, generator, like, propagation):

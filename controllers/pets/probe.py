@@ -202,9 +202,10 @@ def residual_split(controller: str, scenario: str = "mag0", profile: str = "ci",
     """{reward µm² per frame, residual nm, DM-correctable nm, rest nm, per KL group ``modes``}
     over the evaluation frames after the transient of the stored seed-0 run (computed into the
     store if missing). Per group of MODE_GROUPS: the WFS's view (the KL coefficients of C·w),
-    the truth (least squares of the residual OPD on the modes' surfaces), both in nm of pupil
-    rms, and the group's share of the reward −‖C·w‖² (the shares need not add to 1: the KL
-    modes are orthogonal in OPD, not in voltage)."""
+    the truth (least squares of the residual OPD on the modes' surfaces), the KL coefficients
+    of the command's increment a_t = v_t − v_{t−1} (what the controller changes per frame),
+    all in nm of pupil rms, and the group's share of the reward −‖C·w‖² (the shares need not
+    add to 1: the KL modes are orthogonal in OPD, not in voltage)."""
     import numpy as np
     from controllers.base import get_controller
     from suite.store import RunSpec, RunStore, default_store_root
@@ -245,13 +246,15 @@ def residual_split(controller: str, scenario: str = "mag0", profile: str = "ci",
     nm = lambda v: round(float(np.sqrt(np.mean(v))) * 1e9, 1)
     stored = run.frames["reward"][0, summary["learning_frames"] + summary["transient_frames"]:]
     seen, true, kl = np.array(seen), np.array(true), kl.numpy()
+    increment = (commands[start:] - commands[start - 1:-1]).astype(np.float64) @ kl_pinv.numpy().T
+    group_nm = lambda c: round(float(np.sqrt(np.square(c).sum(1).mean())) * 1e9, 1)
     modes = []
     for first, last in MODE_GROUPS:
         g = slice(first - 1, last)
         voltage = seen[:, g] @ kl[:, g].T  # the group's part of C·w
         modes.append({"modes": f"{first}-{last or cal.n_modes}",
-                      "seen_nm": round(float(np.sqrt(np.square(seen[:, g]).sum(1).mean())) * 1e9, 1),
-                      "true_nm": round(float(np.sqrt(np.square(true[:, g]).sum(1).mean())) * 1e9, 1),
+                      "seen_nm": group_nm(seen[:, g]), "true_nm": group_nm(true[:, g]),
+                      "increment_nm": group_nm(increment[:, 0, g]),
                       "reward_share": round(float(np.square(voltage).sum(1).mean() / np.mean(reward)), 3)})
     return {"controller": controller, "reward_um2": round(-float(np.mean(reward)) * 1e12, 3),
             "stored_reward_um2": round(float(np.mean(stored)) * 1e12, 3),
@@ -299,10 +302,12 @@ def main():
         for r in rows:
             print(f"{r['controller']:12s} {r['strehl_h']:8.4f} {r['reward_um2']:11.3f} {r['residual_nm']:11.1f} "
                   f"{r['correctable_nm']:14.1f} {r['rest_nm']:8.1f}")
-        print("per KL group: the WFS's view / the true residual (nm rms), share of the reward")
+        print("per KL group: the WFS's view / the true residual / the command's increment per frame (nm rms), "
+              "share of the reward")
         for r in rows:
-            print(f"{r['controller']:12s} " + "  ".join(f"{m['modes']:>5s}: {m['seen_nm']:5.1f} / {m['true_nm']:5.1f} "
-                                                      f"{m['reward_share']:5.3f}" for m in r["modes"]))
+            print(f"{r['controller']:12s} " + "  ".join(f"{m['modes']:>5s}: {m['seen_nm']:5.1f} / {m['true_nm']:5.1f} / "
+                                                      f"{m['increment_nm']:5.1f} {m['reward_share']:5.3f}"
+                                                      for m in r["modes"]))
         return
     if args.reward:
         print(f"{'command rms nm':>14s} {'residual rms nm':>15s} {'reward µm²':>11s} {'reward / linear':>15s}")
