@@ -55,12 +55,9 @@ class PETS(Controller):
         s = settings
         if s["first_episode"] not in ("random", "integrator"):
             raise ConfigError(f"controllers.pets.first_episode: {s['first_episode']!r}; valid choices: integrator, random")
-        for key in ("reward", "sampling"):
-            if s[key] not in SPACES:
-                raise ConfigError(f"controllers.pets.{key}: {s[key]!r}; valid choices: {', '.join(SPACES)}")
-        if s["initial_mean"] not in INITIAL_MEANS:
-            raise ConfigError(f"controllers.pets.initial_mean: {s['initial_mean']!r}; valid choices: "
-                              f"{', '.join(INITIAL_MEANS)}")
+        for key, choices in (("reward", SPACES), ("sampling", SPACES), ("initial_mean", INITIAL_MEANS)):
+            if s[key] not in choices:
+                raise ConfigError(f"controllers.pets.{key}: {s[key]!r}; valid choices: {', '.join(choices)}")
         if s["compile"] and (why := compile_unavailable(device)):
             raise ConfigError(f"controllers.pets.compile: {why}; set it to false")
         self.C = calibration.tensor("reconstructor", device, dtype)
