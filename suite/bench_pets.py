@@ -6,7 +6,9 @@ controller's layers (linear skip included; latency does not depend on the weight
 paper's settings (2000 particles, 2001 as a multiple of the 3 members, 200 elites, 20
 iterations) and the ``quick`` profile's (1200 / 40 / 10); ``fast modal`` is the fast planner
 with ``controller.reward = "modal"`` (the KL coefficients of r̂, one matrix product more per
-step). CUDA rows appear when a device is available.
+step), ``compiled`` with ``controller.compile`` and ``cpu kernel`` with ``controller.cpu_kernel``
+(rows left out, with the reason, where they cannot run). CUDA rows appear when a device is
+available.
 """
 
 import argparse
@@ -19,7 +21,7 @@ import torch
 from controllers.pets.controller import modal_reward_map
 from controllers.pets.grid import ActuatorGrid
 from controllers.pets.model import ProbabilisticEnsemble
-from controllers.pets.planner import CEMSettings, Scales, compile_unavailable, plan, plan_reference
+from controllers.pets.planner import CEMSettings, Scales, compile_unavailable, cpu_kernel_unavailable, plan, plan_reference
 from scenarios import load_scenario
 from .bench import host
 from .calibration import calibrate
@@ -31,18 +33,23 @@ __all__ = ["bench_planners", "main"]
 SETTINGS = (("paper 2000/200/20", 2000, 200, 20), ("quick 1200/40/10", 1200, 40, 10))
 
 
+def _model() -> ProbabilisticEnsemble:
+    return ProbabilisticEnsemble(3, linear_skip=True)
+
+
 def bench_planners(planners: dict, device: str, particles: int, elites: int, iterations: int, repeats: int,
                    profile="paper") -> dict:
-    """Seconds per planning step {name: (repeats,)} of each {name: (planner, compiled, modal)} on the
-    calibrated actuator grid of ``profile``, the planners taking turns step by step (a shared
-    machine's slow spells then fall on all of them alike; a first round warms up and compiles)."""
+    """Seconds per planning step {name: (repeats,)} of each {name: (planner, settings, modal)}
+    (``settings``: the CEMSettings fields to change) on the calibrated actuator grid of
+    ``profile``, the planners taking turns step by step (a shared machine's slow spells then
+    fall on all of them alike; a first round warms up and compiles)."""
     dev = torch.device(device)
     calib = calibrate(load_scenario("mag0", profile))
     grid = ActuatorGrid(calib.actuator_index, calib.n_side, dev)
     proj = calib.tensor("projector", dev)
     gen = torch.Generator(device=dev).manual_seed(0)
     torch.manual_seed(0)
-    model = ProbabilisticEnsemble(3, linear_skip=True).to(dev).eval()
+    model = _model().to(dev).eval()
     side = calib.n_side
     state = torch.randn(1, 8, side, side, generator=gen, device=dev)
     prev = torch.zeros(1, calib.n_actuators, device=dev)
@@ -51,12 +58,12 @@ def bench_planners(planners: dict, device: str, particles: int, elites: int, ite
     out = {name: [] for name in planners}
     with torch.inference_mode():
         for i in range(repeats + 1):  # the first round warms up
-            for name, (planner, compiled, modal) in planners.items():
+            for name, (planner, changes, modal) in planners.items():
                 if dev.type == "cuda":
                     torch.cuda.synchronize()
                 t0 = time.perf_counter()
                 planner(model, grid, proj, state, prev, Scales(1.0, 1.0, 1.0),
-                        dataclasses.replace(cfg, compiled=compiled), gen, modal_map if modal else None)
+                        dataclasses.replace(cfg, **changes), gen, modal_map if modal else None)
                 if dev.type == "cuda":
                     torch.cuda.synchronize()
                 if i:
@@ -76,18 +83,20 @@ def main(argv=None):
     print("-" * len(head))
     for dev in devices:
         repeats = a.repeats if dev == "cpu" else 50
-        why = compile_unavailable(dev)
+        optional = {"compiled": {"compiled": True}, "cpu kernel": {"cpu_kernel": True}}
+        why = {"compiled": compile_unavailable(dev),
+               "cpu kernel": cpu_kernel_unavailable(CEMSettings(cpu_kernel=True), dev, False, _model().shape)}
         for label, particles, elites, iterations in SETTINGS:
-            planners = {"reference": (plan_reference, False, False), "fast": (plan, False, False),
-                        "fast modal": (plan, False, True)}
-            if why is None:
-                planners["compiled"] = (plan, True, False)
+            planners = {"reference": (plan_reference, {}, False), "fast": (plan, {}, False),
+                        "fast modal": (plan, {}, True)}
+            planners |= {name: (plan, changes, False) for name, changes in optional.items() if why[name] is None}
             times = bench_planners(planners, dev, particles, elites, iterations, repeats)
             for name, t in times.items():
                 speed = f"{np.median(times['reference']) / np.median(t):7.2f}×"
                 print(f"{dev:6s} {label:28s} {name:10s} {1e3 * np.median(t):10.1f} {1e3 * np.percentile(t, 99):10.1f} {speed:>8s}")
-        if why:
-            print(f"{dev:6s} compiled: not measured ({why})")
+        for name, reason in why.items():
+            if reason:
+                print(f"{dev:6s} {name}: not measured ({reason})")
 
 
 if __name__ == "__main__":

@@ -50,14 +50,15 @@ _NOT_IN_RUNS = {"suite/cli.py", "suite/store.py", "suite/sweep.py", "suite/demo.
 @functools.cache
 def code_version() -> str:
     """Hash of the in-tree sources that make a run (plant, calibration, runner, metrics,
-    controllers, scenarios); editing one is a new version. Tools in ``_NOT_IN_RUNS`` are left out."""
+    controllers, scenarios: .py, .toml and the PETS kernel's .cpp); editing one is a new
+    version. Tools in ``_NOT_IN_RUNS`` are left out."""
     h = hashlib.sha256()
     for pkg in ("suite", "controllers", "scenarios"):
         for p in sorted((_ROOT / pkg).rglob("*")):
             rel = p.relative_to(_ROOT)
             if any(str(rel) == x or str(rel).startswith(x + "/") for x in _NOT_IN_RUNS):
                 continue
-            if p.suffix in (".py", ".toml") and "__pycache__" not in p.parts:
+            if p.suffix in (".py", ".toml", ".cpp") and "__pycache__" not in p.parts:
                 h.update(str(p.relative_to(_ROOT)).encode())
                 h.update(p.read_bytes())
     return h.hexdigest()[:12]

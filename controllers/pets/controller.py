@@ -18,7 +18,7 @@ from suite.errors import ConfigError
 from ..base import Controller, Observation, register
 from .grid import ActuatorGrid
 from .model import ProbabilisticEnsemble
-from .planner import CEMSettings, ModalSampling, Scales, compile_unavailable, plan
+from .planner import CEMSettings, ModalSampling, Scales, compile_unavailable, cpu_kernel_unavailable, plan
 from .train import train_ensemble
 
 __all__ = ["PETS"]
@@ -31,6 +31,9 @@ HISTORY = 4  # m = k = 4 frames of commands and of residual voltages (the paper'
 #: Maréchal's Strehl depends on). ``sampling``, how CEM draws actions: ``voltage`` i.i.d. per
 #: actuator, projected with P (the paper's); ``modal`` i.i.d. KL coefficients (ModalSampling).
 SPACES = ("voltage", "modal")
+#: how the first episode explores: ``integrator`` the integrator plus Gaussian increments,
+#: ``random`` zero-mean Gaussian voltages
+FIRST_EPISODES = ("integrator", "random")
 #: where each step's CEM starts: ``previous`` the previous action a_{t−1} (the paper's), ``zero``
 #: no change
 INITIAL_MEANS = ("previous", "zero")
@@ -47,15 +50,14 @@ class PETS(Controller):
                 "horizon": 2, "init_std": 1.0, "epochs": 40, "batch_size": 64, "lr": 1e-3,
                 "window": 8000, "explore_std_m": 50e-9, "first_episode": "integrator", "integrator_gain": 0.0,
                 "action_input": True, "propagation": "mean", "predict_change": True, "linear_skip": True,
-                "member_average": True, "compile": False, "reward": "voltage",
+                "member_average": True, "compile": False, "cpu_kernel": False, "reward": "voltage",
                 "sampling": "voltage", "initial_mean": "previous"}
 
     def reset(self, calibration, rng, settings, device="cpu", dtype=torch.float32, batch=1):
         super().reset(calibration, rng, settings, device, dtype, batch)
         s = settings
-        if s["first_episode"] not in ("random", "integrator"):
-            raise ConfigError(f"controllers.pets.first_episode: {s['first_episode']!r}; valid choices: integrator, random")
-        for key, choices in (("reward", SPACES), ("sampling", SPACES), ("initial_mean", INITIAL_MEANS)):
+        for key, choices in (("first_episode", FIRST_EPISODES), ("reward", SPACES), ("sampling", SPACES),
+                             ("initial_mean", INITIAL_MEANS)):
             if s[key] not in choices:
                 raise ConfigError(f"controllers.pets.{key}: {s[key]!r}; valid choices: {', '.join(choices)}")
         if s["compile"] and (why := compile_unavailable(device)):
@@ -69,7 +71,11 @@ class PETS(Controller):
         self.cem = CEMSettings.for_ensemble(int(s["particles"]), int(s["members"]), int(s["elites"]),
                                             int(s["iterations"]), int(s["horizon"]), float(s["init_std"]),
                                             propagation=str(s["propagation"]), averaged=bool(s["member_average"]),
-                                            compiled=bool(s["compile"]), warm_start=s["initial_mean"] == "previous")
+                                            compiled=bool(s["compile"]), cpu_kernel=bool(s["cpu_kernel"]),
+                                            warm_start=s["initial_mean"] == "previous")
+        shape = (int(s["hidden"]), bool(s["linear_skip"]), bool(s["predict_change"]))
+        if s["cpu_kernel"] and (why := cpu_kernel_unavailable(self.cem, device, s["reward"] == "modal", shape)):
+            raise ConfigError(f"controllers.pets.cpu_kernel: {why}; set it to false")
         n_act = calibration.n_actuators
         zero = torch.zeros(batch, n_act, device=device, dtype=dtype)
         self.command, self.action = zero, zero

@@ -51,6 +51,11 @@ class ProbabilisticEnsemble(nn.Module):
                 self.conv1.weight.mul_(keep)
             self.conv1.weight.register_hook(lambda g: g * self._action_keep)
 
+    @property
+    def shape(self) -> tuple[int, bool, bool]:
+        """(hidden maps, linear skip, predicts the change): what the CPU kernel is built for."""
+        return self.hidden, self.width > self.hidden, self.predicts_change
+
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """x (N, E, C_in, H, W) → mean, log-variance (N, E, H, W)."""
         n, e, c, h, w = x.shape

@@ -15,23 +15,23 @@ action is returned. Rewards are computed in normalised units (the ranking is the
 ``plan`` is the fast path: all members in one grouped call, the state's part of the
 first convolution computed once per member for every particle, at the second step only
 the channels that differ between particles recomputed, and on CPU the particles taken in
-chunks that fit the cache (``CPU_CHUNK_PIXELS``; the rewards do not depend on the chunking). ``plan_reference`` is the
-straightforward version kept for the benchmark and the equality test: the full input of
-every particle through each member separately, nothing reused.
+chunks that fit the cache (``CPU_CHUNK_PIXELS``; the rewards do not depend on the chunking),
+or with ``cpu_kernel`` the whole reward through one compiled kernel (``cpu_kernel.py``).
+``plan_reference`` is the straightforward version kept for the benchmark and the equality
+test: the full input of every particle through each member separately, nothing reused.
 """
 
 import functools
-import os
-import shutil
 from dataclasses import dataclass
 
 import torch
 
+from . import cpu_kernel
 from .grid import ActuatorGrid
 from .model import ProbabilisticEnsemble
 
-__all__ = ["CEMSettings", "ModalSampling", "Scales", "cem", "compile_unavailable", "frame_reward", "plan",
-           "plan_reference"]
+__all__ = ["CEMSettings", "ModalSampling", "Scales", "cem", "compile_unavailable", "cpu_kernel_unavailable",
+           "frame_reward", "plan", "plan_reference"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +55,9 @@ class CEMSettings:
     #: the network's layers after the first through ``torch.compile`` (inductor: the same
     #: numbers; on CPU it needs a C++ compiler and takes ~20 s per chunk shape the first time)
     compiled: bool = False
+    #: on CPU, the reward through the compiled kernel of ``cpu_kernel.py`` (the same numbers up
+    #: to float rounding; needs a C++ compiler and the settings of ``cpu_kernel_unavailable``)
+    cpu_kernel: bool = False
 
     @property
     def candidates(self) -> int:
@@ -145,8 +148,27 @@ CPU_CHUNK_PIXELS = 128 * 576
 
 def compile_unavailable(device) -> str | None:
     """Why ``CEMSettings.compiled`` cannot work on ``device``, or None: inductor builds C++ on CPU."""
-    if torch.device(device).type == "cpu" and not (shutil.which(os.environ.get("CXX", "g++")) or shutil.which("c++")):
+    if torch.device(device).type == "cpu" and cpu_kernel.compiler() is None:
         return "torch.compile on CPU needs a C++ compiler (g++, c++ or $CXX) and none is on the PATH"
+    return None
+
+
+def cpu_kernel_unavailable(cfg: CEMSettings, device, modal_reward: bool, shape: tuple[int, bool, bool]) -> str | None:
+    """Why ``cfg.cpu_kernel`` cannot plan on ``device`` (None: it can), named by the PETS
+    settings; ``shape`` (hidden maps, linear skip, predicted change) is the network's, whose
+    kernel is built here if it is not yet."""
+    needs = (("runs on the CPU only", torch.device(device).type == "cpu"),
+             (f"plans {cpu_kernel.HORIZONS} steps ahead (horizon {cfg.horizon})", cfg.horizon in cpu_kernel.HORIZONS),
+             (f"needs propagation = mean ({cfg.propagation})", cfg.propagation == "mean"),
+             ("needs member_average = true", cfg.averaged),
+             ("needs reward = voltage", not modal_reward),
+             ("replaces the network head that compile compiles: set one of the two", not cfg.compiled))
+    if why := [text for text, ok in needs if not ok]:
+        return "the CPU kernel " + "; ".join(why)
+    try:
+        cpu_kernel.library(*shape)
+    except cpu_kernel.KernelUnavailable as e:
+        return str(e)
     return None
 
 
@@ -183,6 +205,11 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
         zero = torch.zeros_like(state[:, :1])
         hist = torch.cat([state[:, :1], zero, state[:, 1:3], zero, state[:, 4:7]], 1)
         shared.append(model.first_partial(members(hist), range(8), bias=True).unsqueeze(1))
+    if cfg.cpu_kernel:
+        if why := cpu_kernel_unavailable(cfg, state.device, reward_map is not None, model.shape):
+            raise ValueError(why)
+        reward_fn = cpu_kernel.KernelReward(model, grid, state, shared, ratio, cfg.horizon)
+        return _plan_first_action(reward_fn, previous_action, scales, cfg, generator, projector, sampling)
     r_t = state[:, 4:5].unsqueeze(1)  # (B, 1, 1, H, W), the base of a predicted change
     per_loop = lambda x, c: x.view(b, c, *x.shape[1:])  # (B·c, …) ↔ (B, c, …)
     head = _compiled_network_head() if cfg.compiled else _network_head
