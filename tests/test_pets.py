@@ -138,7 +138,8 @@ def test_fast_plan_equals_the_reference_plan():
     prev_in_span = prev @ modes.inverse.T @ modes.basis.T
     for horizon, averaged, propagation, weights, sampling in (
             (2, True, "mean", None, None), (2, False, "common", None, None), (3, True, "particle", None, None),
-            (2, True, "mean", reward_map, None), (2, True, "mean", reward_map, modes)):
+            (2, True, "mean", reward_map, None), (2, True, "mean", reward_map, modes),
+            (3, True, "expected", None, None), (2, True, "expected", reward_map, None)):
         cfg = CEMSettings.for_ensemble(150, 3, 15, 3, horizon, averaged=averaged, propagation=propagation)
         args = (model, GRID, torch.eye(SIDE * SIDE), state, prev if sampling is None else prev_in_span,
                 Scales(1.0, 2.0, 0.5), cfg)
@@ -147,6 +148,22 @@ def test_fast_plan_equals_the_reference_plan():
         torch.testing.assert_close(fast, ref, atol=1e-5, rtol=1e-4)
         if sampling is not None:  # the plan stays in the basis's span
             torch.testing.assert_close(fast @ modes.inverse.T @ modes.basis.T, fast, atol=1e-4, rtol=1e-4)
+
+
+def test_the_expected_reward_is_the_mean_reward_of_gaussian_draws():
+    """frame_reward with a variance against the Monte-Carlo mean of −‖r‖² over r ~ N(μ, σ²),
+    on the actuators and through a reward map."""
+    torch.manual_seed(0)
+    mean, var = torch.randn(SIDE, SIDE, dtype=torch.float64), torch.rand(SIDE, SIDE, dtype=torch.float64) * 2
+    draws = mean + var.sqrt() * torch.randn(200_000, SIDE, SIDE, dtype=torch.float64)
+    reward_map = torch.randn(SIDE * SIDE, 5, dtype=torch.float64)
+    corners = {0, SIDE - 1, SIDE * (SIDE - 1), SIDE * SIDE - 1}  # off the actuators: they must not count
+    grid = ActuatorGrid([p for p in range(SIDE * SIDE) if p not in corners], SIDE, dtype=torch.float64)
+    for weights in (None, reward_map):
+        expected = frame_reward(mean, grid, weights, var)
+        sampled = frame_reward(draws, grid, weights).mean()
+        assert float(expected) == pytest.approx(float(sampled), rel=0.01)
+        assert float(expected) < float(frame_reward(mean, grid, weights)) - 1  # the variance counts
 
 
 @pytest.mark.parametrize("propagation", ["mean", "particle"])
@@ -387,9 +404,10 @@ def test_the_cpu_kernel_for_settings_it_does_not_cover_is_a_clear_error():
             _reset_pets({"cpu_kernel": True, **changes})
 
 
-def test_an_unknown_first_episode_reward_sampling_or_initial_mean_is_a_clear_error():
+def test_an_unknown_choice_setting_is_a_clear_error():
     from suite.errors import ConfigError
     for key, value, valid in (("first_episode", "lqg", "integrator, random"), ("reward", "strehl", "voltage, modal"),
-                              ("sampling", "kl", "voltage, modal"), ("initial_mean", "last", "previous, zero")):
+                              ("sampling", "kl", "voltage, modal"), ("initial_mean", "last", "previous, zero"),
+                              ("propagation", "Mean", "mean, expected, common, particle")):
         with pytest.raises(ConfigError, match=f"controllers.pets.{key}: '{value}'; valid choices: {valid}"):
             _reset_pets({key: value})

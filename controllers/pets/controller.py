@@ -37,6 +37,10 @@ FIRST_EPISODES = ("integrator", "random")
 #: where each step's CEM starts: ``previous`` the previous action a_{t−1} (the paper's), ``zero``
 #: no change
 INITIAL_MEANS = ("previous", "zero")
+#: how the planner takes r̂ from N(μ, σ²) (planner._noise): ``mean`` r̂ = μ (default);
+#: ``expected`` r̂ = μ, ranked by the expected reward −E‖r̂‖² = −‖μ‖² − Σσ²; ``common`` and
+#: ``particle`` draw r̂ = μ + σε, one ε per member or per particle
+PROPAGATIONS = ("mean", "expected", "common", "particle")
 
 
 @register
@@ -57,7 +61,7 @@ class PETS(Controller):
         super().reset(calibration, rng, settings, device, dtype, batch)
         s = settings
         for key, choices in (("first_episode", FIRST_EPISODES), ("reward", SPACES), ("sampling", SPACES),
-                             ("initial_mean", INITIAL_MEANS)):
+                             ("initial_mean", INITIAL_MEANS), ("propagation", PROPAGATIONS)):
             if s[key] not in choices:
                 raise ConfigError(f"controllers.pets.{key}: {s[key]!r}; valid choices: {', '.join(choices)}")
         if s["compile"] and (why := compile_unavailable(device)):
@@ -73,7 +77,7 @@ class PETS(Controller):
                                             propagation=str(s["propagation"]), averaged=bool(s["member_average"]),
                                             compiled=bool(s["compile"]), cpu_kernel=bool(s["cpu_kernel"]),
                                             warm_start=s["initial_mean"] == "previous")
-        shape = (int(s["hidden"]), bool(s["linear_skip"]), bool(s["predict_change"]))
+        shape = ProbabilisticEnsemble.shape_of(**self._network())
         if s["cpu_kernel"] and (why := cpu_kernel_unavailable(self.cem, device, s["reward"] == "modal", shape)):
             raise ConfigError(f"controllers.pets.cpu_kernel: {why}; set it to false")
         n_act = calibration.n_actuators
@@ -117,6 +121,12 @@ class PETS(Controller):
                         self.reward_map, self.sampling)
 
     # -- learning ----------------------------------------------------------------
+    def _network(self) -> dict:
+        """The ensemble's constructor arguments from the settings."""
+        s = self.settings
+        return {"members": int(s["members"]), "hidden": int(s["hidden"]), "action_input": bool(s["action_input"]),
+                "predicts_change": bool(s["predict_change"]), "linear_skip": bool(s["linear_skip"])}
+
     def _dataset(self):
         """Inputs (S, 9, H, W) and targets (S, H, W) from the logged window, normalised."""
         n = min(self.frames, self.r_log.shape[0])
@@ -141,10 +151,7 @@ class PETS(Controller):
         seed = int(torch.randint(0, 2 ** 31 - 1, (1,), generator=self.rng, device=self.device))
         with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else []):
             torch.manual_seed(seed)
-            model = ProbabilisticEnsemble(int(self.settings["members"]), hidden=int(self.settings["hidden"]),
-                                          action_input=bool(self.settings["action_input"]),
-                                          predicts_change=bool(self.settings["predict_change"]),
-                                          linear_skip=bool(self.settings["linear_skip"]))
+            model = ProbabilisticEnsemble(**self._network())
         model = model.to(self.device, self.dtype)
         losses = train_ensemble(model, x, y, self.grid.mask, int(self.settings["epochs"]),
                                 int(self.settings["batch_size"]), float(self.settings["lr"]), self.rng)

@@ -98,8 +98,6 @@ class KernelReward:
 
     def __init__(self, model: ProbabilisticEnsemble, grid: ActuatorGrid, state: torch.Tensor,
                  shared: list[torch.Tensor], ratio: float, horizon: int):
-        if horizon not in HORIZONS:
-            raise ValueError(f"the PETS CPU kernel plans {HORIZONS} steps ahead, not {horizon}")
         e, width, hidden = model.members, model.width, model.hidden
         self.lib = library(*model.shape)
         self.members, self.horizon, self.side, self.slope = e, horizon, grid.n_side, model.slope

@@ -54,7 +54,12 @@ class ProbabilisticEnsemble(nn.Module):
     @property
     def shape(self) -> tuple[int, bool, bool]:
         """(hidden maps, linear skip, predicts the change): what the CPU kernel is built for."""
-        return self.hidden, self.width > self.hidden, self.predicts_change
+        return self.shape_of(self.hidden, self.width > self.hidden, self.predicts_change)
+
+    @staticmethod
+    def shape_of(hidden: int = 8, linear_skip: bool = False, predicts_change: bool = True, **_) -> tuple[int, bool, bool]:
+        """:attr:`shape` from the constructor's keyword arguments, before a model is built."""
+        return int(hidden), bool(linear_skip), bool(predicts_change)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """x (N, E, C_in, H, W) → mean, log-variance (N, E, H, W)."""

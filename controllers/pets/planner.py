@@ -181,12 +181,24 @@ def _compiled_network_head():
     return torch.compile(_network_head, dynamic=False)
 
 
-def frame_reward(residual: torch.Tensor, grid: ActuatorGrid, reward_map: torch.Tensor | None = None) -> torch.Tensor:
+def frame_reward(residual: torch.Tensor, grid: ActuatorGrid, reward_map: torch.Tensor | None = None,
+                 variance: torch.Tensor | None = None) -> torch.Tensor:
     """One frame's reward (…,) of residual images (…, H, W): −‖r‖² over the actuators, or
-    with ``reward_map`` (H·W, K), zero off the actuators, −‖M^T r‖²."""
+    with ``reward_map`` (H·W, K), zero off the actuators, −‖M^T r‖². With ``variance``
+    (…, H, W) its expectation for r ~ N(residual, diag(variance)): the same plus
+    −Σ_p variance_p · (the squared weights of pixel p)."""
     if reward_map is None:
-        return -(residual * grid.mask).pow(2).sum(dim=(-2, -1))
-    return -(residual.flatten(-2) @ reward_map).pow(2).sum(-1)
+        reward = -(residual * grid.mask).pow(2).sum(dim=(-2, -1))
+        return reward if variance is None else reward - (variance * grid.mask.pow(2)).sum(dim=(-2, -1))
+    reward = -(residual.flatten(-2) @ reward_map).pow(2).sum(-1)
+    return reward if variance is None else reward - variance.flatten(-2) @ reward_map.pow(2).sum(-1)
+
+
+def _variance(logvar, before, predicts_change):
+    """Var r̂_{t+k} (…, H, W) for ``propagation = expected``: the step's own σ², plus, for a
+    predicted change r̂_{t+k} = r̂_{t+k−1} + Δ, the previous step's (``before``, or None)."""
+    var = torch.exp(logvar)
+    return var + before if predicts_change and before is not None else var
 
 
 def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tensor, state: torch.Tensor,
@@ -213,12 +225,13 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
     r_t = state[:, 4:5].unsqueeze(1)  # (B, 1, 1, H, W), the base of a predicted change
     per_loop = lambda x, c: x.view(b, c, *x.shape[1:])  # (B·c, …) ↔ (B, c, …)
     head = _compiled_network_head() if cfg.compiled else _network_head
+    expected = cfg.propagation == "expected"
 
     def chunk_reward(img, noise):  # img (B, c, E, T, H, W), noise [(B, c, E, H, W) or None] → (B, c, E)
         c = img.shape[1]
         img = img.flatten(0, 1)
         reward = torch.zeros(b * c, e, device=img.device, dtype=img.dtype)
-        nxt = r_t  # r̂_{t+k} per loop: (B, c, E, H, W) after the first step
+        nxt, var = r_t, None  # r̂_{t+k} per loop: (B, c, E, H, W) after the first step; its variance
         for k in range(cfg.horizon):
             a = img[:, :, k]
             if k == 0:
@@ -228,9 +241,10 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
                 pre = per_loop(model.first_partial(own, [0, 1, 4, 8]), c) + shared[1]
             else:  # longer horizons: the whole state per particle
                 pre = per_loop(model.first_partial(torch.cat([s, a.unsqueeze(2)], 2), range(9), bias=True), c)
-            mean, logvar = head(model, pre.flatten(0, 1), noise[k] is not None)
+            mean, logvar = head(model, pre.flatten(0, 1), noise[k] is not None or expected)
             nxt = per_loop(_next(mean, logvar, noise[k]), c) + (nxt if model.predicts_change else 0.0)
-            reward += frame_reward(nxt.flatten(0, 1), grid, reward_map)
+            var = _variance(logvar, var, model.predicts_change) if expected else None
+            reward += frame_reward(nxt.flatten(0, 1), grid, reward_map, var)
             if cfg.horizon > 2:
                 s = _advance(s if k else members(state).repeat_interleave(c, 0), a, nxt.flatten(0, 1), ratio)
         return per_loop(reward, c)
@@ -277,7 +291,7 @@ def _noise(b, n, e, horizon, hw, generator, like, propagation):
     (``mean``: r̂ = μ). ``particle``: one draw per particle (Chua et al.'s trajectory sampling);
     ``common``: one draw per loop and member shared by its n particles (common random numbers:
     the particles' rewards then differ by their actions only)."""
-    if propagation == "mean":
+    if propagation in ("mean", "expected"):
         return [None] * horizon
     shape = (b, 1 if propagation == "common" else n, e, *hw)
     return [torch.randn(shape, generator=generator, device=like.device, dtype=like.dtype)
@@ -309,13 +323,15 @@ def plan_reference(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: 
         noise = _noise(b, n, e, cfg.horizon, hw, generator, actions, cfg.propagation)
         reward = torch.zeros(b * n, e, device=actions.device, dtype=actions.dtype)
         for m in range(e):
-            s = state.repeat_interleave(n, 0).unsqueeze(1)
+            s, var = state.repeat_interleave(n, 0).unsqueeze(1), None
             for k in range(cfg.horizon):
                 a = img[:, m:m + 1, k]
                 mean, logvar = model.member_forward(m, torch.cat([s, a.unsqueeze(2)], 2)[:, 0])
                 nxt = _next(mean, logvar, None if noise[k] is None else noise[k][:, m])
                 nxt = (nxt + s[:, 0, 4] if model.predicts_change else nxt).unsqueeze(1)
-                reward[:, m] += frame_reward(nxt[:, 0], grid, reward_map)
+                if cfg.propagation == "expected":
+                    var = _variance(logvar, var, model.predicts_change)
+                reward[:, m] += frame_reward(nxt[:, 0], grid, reward_map, var)
                 s = _advance(s, a, nxt, ratio)
         return _rank_reward(reward, b, cfg)
 
