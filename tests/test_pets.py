@@ -381,7 +381,28 @@ def _reset_pets(changes):
     from controllers.pets.controller import PETS
     s = load_scenario("mag0", "ci")
     settings = controller_settings(PETS, {**s.controllers.get("pets", {}), **changes}, {"integrator_gain": 0.5})
-    PETS().reset(calibrate(s), torch.Generator().manual_seed(0), settings)
+    ctrl = PETS()
+    ctrl.reset(calibrate(s), torch.Generator().manual_seed(0), settings)
+    return ctrl
+
+
+@pytest.mark.parametrize("reinitialise", [True, False])
+def test_retraining_starts_afresh_or_goes_on_from_the_last_model(reinitialise):
+    """``reinitialise`` (the paper's): a new model and new normalisation each episode; false:
+    the last model trained on, in the units it learned in."""
+    from controllers.base import Observation
+    ctrl = _reset_pets({"reinitialise": reinitialise, "epochs": 1, "particles": 30, "elites": 3, "iterations": 1})
+    slopes = torch.Generator().manual_seed(1)
+    models = []
+    for episode in range(2):
+        for t in range(80):
+            ctrl.act(Observation(t, torch.randn(1, ctrl.C.shape[1], generator=slopes) * (1 + episode)))
+        ctrl.end_episode(episode)
+        models.append((ctrl.model, ctrl.scales, ctrl.model.conv1.weight.detach().clone()))
+    (first, first_scales, first_weight), (second, second_scales, second_weight) = models
+    assert (second is first) == (not reinitialise)
+    assert (second_scales == first_scales) == (not reinitialise)  # the slopes doubled: new data, new scales
+    assert not torch.equal(second_weight, first_weight)
 
 
 @pytest.mark.parametrize("key, message", [("compile", "torch.compile on CPU needs a C.. compiler"),

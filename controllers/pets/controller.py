@@ -55,7 +55,7 @@ class PETS(Controller):
                 "window": 8000, "explore_std_m": 50e-9, "first_episode": "integrator", "integrator_gain": 0.0,
                 "action_input": True, "propagation": "mean", "predict_change": True, "linear_skip": True,
                 "member_average": True, "compile": False, "cpu_kernel": False, "reward": "voltage",
-                "sampling": "voltage", "initial_mean": "previous"}
+                "sampling": "voltage", "initial_mean": "previous", "reinitialise": True}
 
     def reset(self, calibration, rng, settings, device="cpu", dtype=torch.float32, batch=1):
         super().reset(calibration, rng, settings, device, dtype, batch)
@@ -127,8 +127,9 @@ class PETS(Controller):
         return {"members": int(s["members"]), "hidden": int(s["hidden"]), "action_input": bool(s["action_input"]),
                 "predicts_change": bool(s["predict_change"]), "linear_skip": bool(s["linear_skip"])}
 
-    def _dataset(self):
-        """Inputs (S, 9, H, W) and targets (S, H, W) from the logged window, normalised."""
+    def _dataset(self, scales: Scales | None = None):
+        """Inputs (S, 9, H, W) and targets (S, H, W) from the logged window, normalised by
+        ``scales`` (None: the window's own rms), and the scales."""
         n = min(self.frames, self.r_log.shape[0])
         order = (torch.arange(self.frames - n, self.frames, device=self.device) % self.r_log.shape[0])
         r, v = self.r_log[order], self.v_log[order]  # (T, B, n_act), oldest first
@@ -136,7 +137,8 @@ class PETS(Controller):
         a = v[t] - v[t - 1]
         cmds = torch.stack([v[t - 1 - i] for i in range(HISTORY)], 2)  # (S, B, 4, n_act)
         ress = torch.stack([r[t - i] for i in range(HISTORY)], 2)
-        scales = Scales(command=_rms(v), residual=_rms(r), action=_rms(a))
+        if scales is None:
+            scales = Scales(command=_rms(v), residual=_rms(r), action=_rms(a))
         img = self.grid.to_image
         x = torch.cat([state_images(self.grid, cmds.flatten(0, 1), ress.flatten(0, 1), scales),
                        img(a.flatten(0, 1)).unsqueeze(1) / scales.action], 1)
@@ -147,12 +149,16 @@ class PETS(Controller):
         t0 = time.perf_counter()
         if self.frames < HISTORY + 2 + int(self.settings["batch_size"]):
             return {"train_samples": 0}  # too short to learn from: keep exploring
-        x, y, scales = self._dataset()
-        seed = int(torch.randint(0, 2 ** 31 - 1, (1,), generator=self.rng, device=self.device))
-        with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else []):
-            torch.manual_seed(seed)
-            model = ProbabilisticEnsemble(**self._network())
-        model = model.to(self.device, self.dtype)
+        goes_on = self.model is not None and not self.settings["reinitialise"]
+        x, y, scales = self._dataset(self.scales if goes_on else None)  # goes on in the units it learned in
+        if goes_on:
+            model = self.model.train()
+        else:
+            seed = int(torch.randint(0, 2 ** 31 - 1, (1,), generator=self.rng, device=self.device))
+            with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else []):
+                torch.manual_seed(seed)
+                model = ProbabilisticEnsemble(**self._network())
+            model = model.to(self.device, self.dtype)
         losses = train_ensemble(model, x, y, self.grid.mask, int(self.settings["epochs"]),
                                 int(self.settings["batch_size"]), float(self.settings["lr"]), self.rng)
         self.model, self.scales = model.eval(), scales
