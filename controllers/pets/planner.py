@@ -42,7 +42,7 @@ class CEMSettings:
     horizon: int = 2
     init_std: float = 1.0  # initial sampling std of the action, in units of the action scale
     min_std: float = 1e-3
-    propagation: str = "mean"  # how r̂ is drawn from N(μ, σ²): particle, common or mean (see _noise)
+    propagation: str = "mean"  # how r̂ is drawn from N(μ, σ²): particle, common, mean or expected (see _noise)
     #: where each control step's CEM starts, for every action of the horizon: True the
     #: previous action a_{t−1} (the paper's), False no change (0)
     warm_start: bool = True
@@ -288,7 +288,7 @@ def _initial_mean(previous_action, scales, cfg):
 
 def _noise(b, n, e, horizon, hw, generator, like, propagation):
     """Standard normal draws ε (B·n, E, H, W) per horizon step for r̂ = μ + σ·ε, or None
-    (``mean``: r̂ = μ). ``particle``: one draw per particle (Chua et al.'s trajectory sampling);
+    (``mean``, ``expected``: r̂ = μ). ``particle``: one draw per particle (Chua et al.'s trajectory sampling);
     ``common``: one draw per loop and member shared by its n particles (common random numbers:
     the particles' rewards then differ by their actions only)."""
     if propagation in ("mean", "expected"):
