@@ -9,6 +9,12 @@ with ``controller.reward = "modal"`` (the KL coefficients of r̂, one matrix pro
 step), ``compiled`` with ``controller.compile`` and ``cpu kernel`` with ``controller.cpu_kernel``
 (rows left out, with the reason, where they cannot run). CUDA rows appear when a device is
 available.
+
+A second table times one training step (forward, Gaussian NLL, backward, Adam) on a batch of
+64 samples per member at the same size: ``batched``, the controller's (all members in one
+grouped convolution), against ``per member``, the straightforward loop of one convolution
+stack per member (``ProbabilisticEnsemble.member_forward``), and what one retraining costs
+at it (epochs × ⌈window / 64⌉ steps, at the ``quick`` and ``paper`` settings).
 """
 
 import argparse
@@ -22,15 +28,19 @@ from controllers.pets.controller import modal_reward_map
 from controllers.pets.grid import ActuatorGrid
 from controllers.pets.model import ProbabilisticEnsemble
 from controllers.pets.planner import CEMSettings, Scales, compile_unavailable, cpu_kernel_unavailable, plan, plan_reference
+from controllers.pets.train import gaussian_nll
 from scenarios import load_scenario
 from .bench import host
 from .calibration import calibrate
 
-__all__ = ["bench_planners", "main"]
+__all__ = ["bench_planners", "bench_training", "main"]
 
 
 #: (label, particles, elites, iterations)
 SETTINGS = (("paper 2000/200/20", 2000, 200, 20), ("quick 1200/40/10", 1200, 40, 10))
+#: (label, epochs, window): one retraining is epochs × ⌈window / batch⌉ steps
+TRAININGS = (("quick", 100, 4000), ("paper", 40, 8000))
+BATCH = 64
 
 
 def _model() -> ProbabilisticEnsemble:
@@ -71,6 +81,54 @@ def bench_planners(planners: dict, device: str, particles: int, elites: int, ite
     return {name: np.array(t) for name, t in out.items()}
 
 
+def bench_training(device: str, repeats: int, side: int = 24) -> dict:
+    """Seconds per training step {name: (repeats,)}, ``batched`` and ``per member`` taking
+    turns on the same random batch (BATCH samples per member, side × side images)."""
+    dev = torch.device(device)
+    gen = torch.Generator(device=dev).manual_seed(0)
+    torch.manual_seed(0)
+    model = _model().to(dev)
+    members = model.members
+    x = torch.randn(BATCH, members, model.in_channels, side, side, generator=gen, device=dev)
+    y = torch.randn(BATCH, members, side, side, generator=gen, device=dev)
+    mask = torch.ones(side, side, device=dev)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+
+    def per_member():
+        outputs = [model.member_forward(m, x[:, m]) for m in range(members)]
+        return tuple(torch.stack(t, 1) for t in zip(*outputs))
+
+    steps = {"batched": lambda: model(x), "per member": per_member}
+    out = {name: [] for name in steps}
+    for i in range(repeats + 1):  # the first round warms up
+        for name, forward in steps.items():
+            if dev.type == "cuda":
+                torch.cuda.synchronize()
+            t0 = time.perf_counter()
+            mean, logvar = forward()
+            loss = gaussian_nll(mean, logvar, y, mask)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            if dev.type == "cuda":
+                torch.cuda.synchronize()
+            if i:
+                out[name].append(time.perf_counter() - t0)
+    return {name: np.array(t) for name, t in out.items()}
+
+
+def _print_training(device: str, repeats: int):
+    times = bench_training(device, repeats)
+    head = (f"{'device':6s} {'training step':14s} {'p50 ms':>8s} {'p99 ms':>8s} {'speedup':>8s} "
+            + " ".join(f"{label + ' retraining s':>18s}" for label, _, _ in TRAININGS))
+    print(head)
+    print("-" * len(head))
+    for name, t in times.items():
+        speed = f"{np.median(times['per member']) / np.median(t):7.2f}×"
+        per_training = " ".join(f"{np.median(t) * epochs * -(-window // BATCH):18.0f}" for _, epochs, window in TRAININGS)
+        print(f"{device:6s} {name:14s} {1e3 * np.median(t):8.1f} {1e3 * np.percentile(t, 99):8.1f} {speed:>8s} {per_training}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeats", type=int, default=3, help="timed planning steps per row (CPU)")
@@ -97,6 +155,9 @@ def main(argv=None):
         for name, reason in why.items():
             if reason:
                 print(f"{dev:6s} {name}: not measured ({reason})")
+    print(f"\nPETS training step: batch {BATCH} per member, ensemble 3, 24 × 24, float32")
+    for dev in devices:
+        _print_training(dev, 10 * a.repeats if dev == "cpu" else 100)
 
 
 if __name__ == "__main__":

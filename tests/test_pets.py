@@ -68,6 +68,25 @@ def test_bootstrap_members_differ_and_batched_equals_per_member(linear_skip):
     assert (mean[:, 0] - mean[:, 1]).abs().mean() > 1e-3  # different resamples, different members
 
 
+@pytest.mark.parametrize("linear_skip", [False, True])
+def test_batched_gradients_equal_the_per_member_gradients(linear_skip):
+    """The batched head's hand-written backward (model._FirstLayerSplit) against autograd
+    through the plain per-member ops."""
+    x, y = linear_gaussian(40, 0.3, 3)
+    model = ProbabilisticEnsemble(3, linear_skip=linear_skip)
+    with torch.no_grad():
+        model.conv1.weight.mul_(3.0)  # both signs of the first pre-activation, skip map included
+    x = x.unsqueeze(1).expand(-1, 3, -1, -1, -1)
+    mean, logvar = model(x)
+    batched = torch.autograd.grad(gaussian_nll(mean, logvar, y.unsqueeze(1), GRID.mask), list(model.parameters()))
+    per_member = [model.member_forward(m, x[:, m]) for m in range(3)]
+    mean, logvar = (torch.stack(t, 1) for t in zip(*per_member))
+    reference = torch.autograd.grad(gaussian_nll(mean, logvar, y.unsqueeze(1), GRID.mask), list(model.parameters()))
+    for (name, _), got, want in zip(model.named_parameters(), batched, reference):
+        torch.testing.assert_close(got, want, atol=1e-6, rtol=1e-4, msg=name)
+    assert all(float(g.abs().sum()) > 0 for g in batched)
+
+
 def test_first_layer_partition_sums_to_the_full_layer():
     model = ProbabilisticEnsemble(3)
     x = torch.randn(4, 3, 9, SIDE, SIDE)

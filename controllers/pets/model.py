@@ -68,16 +68,11 @@ class ProbabilisticEnsemble(nn.Module):
 
     def head(self, pre1: torch.Tensor, variance: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
         """From the first layer's pre-activation (N, E·width, H, W) to the mean and (unless
-        ``variance`` is false: None) the log-variance, (N, E, H, W). Channels-last throughout;
-        the activation runs on the whole layer, because a channel slice of a channels-last
-        tensor is strided (about 15× slower on CPU)."""
+        ``variance`` is false: None) the log-variance, (N, E, H, W). Channels-last throughout."""
         n, _, h, w = pre1.shape
-        pre1 = pre1.view(n, self.members, self.width, h, w)
-        hid = torch.empty(n, self.members * self.hidden, h, w, device=pre1.device, dtype=pre1.dtype,
-                          memory_format=torch.channels_last)
-        hid.view(n, self.members, self.hidden, h, w).copy_(F.leaky_relu(pre1, self.slope)[:, :, :self.hidden])
+        hid, skip = _FirstLayerSplit.apply(pre1, self.members, self.hidden, self.slope)
         o = self.out(F.leaky_relu(self.conv2(hid), self.slope)).view(n, self.members, 2, h, w)
-        mean = o[:, :, 0] + pre1[:, :, self.hidden] if self.width > self.hidden else o[:, :, 0]
+        mean = o[:, :, 0] + skip if skip is not None else o[:, :, 0]
         return mean, (self._bound(o[:, :, 1], slice(None)) if variance else None)
 
     def _bound(self, logvar, member):
@@ -106,3 +101,37 @@ class ProbabilisticEnsemble(nn.Module):
         o = F.conv2d(h2, *part(self.out, 2), padding=self.pad)
         mean = o[:, 0] + pre1[:, self.hidden] if self.width > self.hidden else o[:, 0]
         return mean, self._bound(o[:, 1], i)
+
+
+class _FirstLayerSplit(torch.autograd.Function):
+    """The first layer's pre-activation (N, E·width, H, W), channels-last → the LeakyReLU of
+    each member's hidden maps (N, E·hidden, H, W), channels-last, and the linear-skip map
+    (N, E, H, W; None without one). The activation runs on the whole layer, because a channel
+    slice of a channels-last tensor is strided (about 15× slower on CPU). The backward builds
+    the gradient in the input's layout: autograd's own slice backward returns a contiguous
+    one, and that layout mismatch sends CPU's leaky_relu_backward down a path about 7× slower
+    (training's backward pass took 1.4× as long). The numbers are autograd's."""
+
+    @staticmethod
+    def forward(ctx, pre1, members: int, hidden: int, slope: float):
+        n, _, h, w = pre1.shape
+        per_member = pre1.view(n, members, -1, h, w)
+        hid = torch.empty(n, members * hidden, h, w, device=pre1.device, dtype=pre1.dtype,
+                          memory_format=torch.channels_last)
+        hid.view(n, members, hidden, h, w).copy_(F.leaky_relu(per_member, slope)[:, :, :hidden])
+        skip = per_member[:, :, hidden] if per_member.shape[2] > hidden else None
+        ctx.save_for_backward(pre1)
+        ctx.dims = members, hidden, slope
+        return hid, skip
+
+    @staticmethod
+    def backward(ctx, grad_hid, grad_skip):
+        (pre1,), (members, hidden, slope) = ctx.saved_tensors, ctx.dims
+        n, _, h, w = pre1.shape
+        grad = torch.zeros_like(pre1)  # keeps pre1's layout
+        if grad_hid is not None:
+            grad.view(n, members, -1, h, w)[:, :, :hidden] = grad_hid.view(n, members, hidden, h, w)
+            grad = torch.ops.aten.leaky_relu_backward(grad, pre1, slope, False)
+        if grad_skip is not None:
+            grad.view(n, members, -1, h, w)[:, :, hidden] = grad_skip
+        return grad, None, None, None
