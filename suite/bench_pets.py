@@ -10,11 +10,12 @@ step), ``compiled`` with ``controller.compile`` and ``cpu kernel`` with ``contro
 (rows left out, with the reason, where they cannot run). CUDA rows appear when a device is
 available.
 
-A second table times one training step (forward, Gaussian NLL, backward, Adam) on a batch of
-64 samples per member at the same size: ``batched``, the controller's (all members in one
-grouped convolution), against ``per member``, the straightforward loop of one convolution
-stack per member (``ProbabilisticEnsemble.member_forward``), and what one retraining costs
-at it (epochs × ⌈window / 64⌉ steps, at the ``quick`` and ``paper`` settings).
+A second table times one training step (forward, Gaussian NLL, backward, Adam) on one batch
+(the controller's ``batch_size`` samples per member) at the same size: ``batched``, the
+controller's (all members in one grouped convolution), against ``per member``, the
+straightforward loop of one convolution stack per member
+(``ProbabilisticEnsemble.member_forward``), and what one retraining costs at it (epochs ×
+⌈window / batch⌉ steps, at the ``quick`` and ``paper`` profiles' settings).
 """
 
 import argparse
@@ -24,7 +25,8 @@ import time
 import numpy as np
 import torch
 
-from controllers.pets.controller import modal_reward_map
+from controllers.base import controller_settings
+from controllers.pets.controller import PETS, modal_reward_map
 from controllers.pets.grid import ActuatorGrid
 from controllers.pets.model import ProbabilisticEnsemble
 from controllers.pets.planner import CEMSettings, Scales, compile_unavailable, cpu_kernel_unavailable, plan, plan_reference
@@ -32,27 +34,42 @@ from controllers.pets.train import gaussian_nll
 from scenarios import load_scenario
 from .bench import host
 from .calibration import calibrate
+from .errors import ConfigError
 
 __all__ = ["bench_planners", "bench_training", "main"]
 
 
 #: (label, particles, elites, iterations)
 SETTINGS = (("paper 2000/200/20", 2000, 200, 20), ("quick 1200/40/10", 1200, 40, 10))
-#: (label, epochs, window): one retraining is epochs × ⌈window / batch⌉ steps
-TRAININGS = (("quick", 100, 4000), ("paper", 40, 8000))
-BATCH = 64
 
 
 def _model() -> ProbabilisticEnsemble:
     return ProbabilisticEnsemble(3, linear_skip=True)
 
 
+def _take_turns(steps: dict, device: torch.device, repeats: int) -> dict:
+    """Seconds per call {name: (repeats,)} of each {name: callable}, the callables taking turns
+    call by call (a shared machine's slow spells then fall on all of them alike; a first round
+    warms up and compiles)."""
+    out = {name: [] for name in steps}
+    for i in range(repeats + 1):
+        for name, step in steps.items():
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+            t0 = time.perf_counter()
+            step()
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+            if i:
+                out[name].append(time.perf_counter() - t0)
+    return {name: np.array(t) for name, t in out.items()}
+
+
 def bench_planners(planners: dict, device: str, particles: int, elites: int, iterations: int, repeats: int,
                    profile="paper") -> dict:
     """Seconds per planning step {name: (repeats,)} of each {name: (planner, settings, modal)}
     (``settings``: the CEMSettings fields to change) on the calibrated actuator grid of
-    ``profile``, the planners taking turns step by step (a shared machine's slow spells then
-    fall on all of them alike; a first round warms up and compiles)."""
+    ``profile``, the planners taking turns step by step."""
     dev = torch.device(device)
     calib = calibrate(load_scenario("mag0", profile))
     grid = ActuatorGrid(calib.actuator_index, calib.n_side, dev)
@@ -65,32 +82,25 @@ def bench_planners(planners: dict, device: str, particles: int, elites: int, ite
     prev = torch.zeros(1, calib.n_actuators, device=dev)
     cfg = CEMSettings.for_ensemble(particles, 3, elites, iterations, 2)
     modal_map = modal_reward_map(grid, calib.tensor("kl_basis", dev, torch.float64))
-    out = {name: [] for name in planners}
+
+    def step(planner, changes, modal):
+        return lambda: planner(model, grid, proj, state, prev, Scales(1.0, 1.0, 1.0),
+                               dataclasses.replace(cfg, **changes), gen, modal_map if modal else None)
+
     with torch.inference_mode():
-        for i in range(repeats + 1):  # the first round warms up
-            for name, (planner, changes, modal) in planners.items():
-                if dev.type == "cuda":
-                    torch.cuda.synchronize()
-                t0 = time.perf_counter()
-                planner(model, grid, proj, state, prev, Scales(1.0, 1.0, 1.0),
-                        dataclasses.replace(cfg, **changes), gen, modal_map if modal else None)
-                if dev.type == "cuda":
-                    torch.cuda.synchronize()
-                if i:
-                    out[name].append(time.perf_counter() - t0)
-    return {name: np.array(t) for name, t in out.items()}
+        return _take_turns({name: step(*p) for name, p in planners.items()}, dev, repeats)
 
 
-def bench_training(device: str, repeats: int, side: int = 24) -> dict:
+def bench_training(device: str, repeats: int, batch: int, side: int = 24) -> dict:
     """Seconds per training step {name: (repeats,)}, ``batched`` and ``per member`` taking
-    turns on the same random batch (BATCH samples per member, side × side images)."""
+    turns on the same random batch (``batch`` samples per member, side × side images)."""
     dev = torch.device(device)
     gen = torch.Generator(device=dev).manual_seed(0)
     torch.manual_seed(0)
     model = _model().to(dev)
     members = model.members
-    x = torch.randn(BATCH, members, model.in_channels, side, side, generator=gen, device=dev)
-    y = torch.randn(BATCH, members, side, side, generator=gen, device=dev)
+    x = torch.randn(batch, members, model.in_channels, side, side, generator=gen, device=dev)
+    y = torch.randn(batch, members, side, side, generator=gen, device=dev)
     mask = torch.ones(side, side, device=dev)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
 
@@ -98,34 +108,34 @@ def bench_training(device: str, repeats: int, side: int = 24) -> dict:
         outputs = [model.member_forward(m, x[:, m]) for m in range(members)]
         return tuple(torch.stack(t, 1) for t in zip(*outputs))
 
-    steps = {"batched": lambda: model(x), "per member": per_member}
-    out = {name: [] for name in steps}
-    for i in range(repeats + 1):  # the first round warms up
-        for name, forward in steps.items():
-            if dev.type == "cuda":
-                torch.cuda.synchronize()
-            t0 = time.perf_counter()
-            mean, logvar = forward()
-            loss = gaussian_nll(mean, logvar, y, mask)
+    def step(forward):
+        def train_step():
+            loss = gaussian_nll(*forward(), y, mask)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            if dev.type == "cuda":
-                torch.cuda.synchronize()
-            if i:
-                out[name].append(time.perf_counter() - t0)
-    return {name: np.array(t) for name, t in out.items()}
+        return train_step
+
+    return _take_turns({"batched": step(lambda: model(x)), "per member": step(per_member)}, dev, repeats)
 
 
 def _print_training(device: str, repeats: int):
-    times = bench_training(device, repeats)
+    """The training table; a retraining is epochs × ⌈window / batch⌉ steps at each profile's
+    PETS settings."""
+    sizes = {profile: controller_settings(PETS, load_scenario("mag0", profile).controllers.get("pets", {}), {})
+             for profile in ("quick", "paper")}
+    batch = sizes["paper"]["batch_size"]
+    if any(s["batch_size"] != batch for s in sizes.values()):
+        raise ConfigError("bench-pets: the quick and paper profiles train on different batch sizes")
+    print(f"\nPETS training step: batch {batch} per member, ensemble 3, 24 × 24, float32")
+    times = bench_training(device, repeats, batch)
     head = (f"{'device':6s} {'training step':14s} {'p50 ms':>8s} {'p99 ms':>8s} {'speedup':>8s} "
-            + " ".join(f"{label + ' retraining s':>18s}" for label, _, _ in TRAININGS))
+            + " ".join(f"{profile + ' retraining s':>18s}" for profile in sizes))
     print(head)
     print("-" * len(head))
     for name, t in times.items():
         speed = f"{np.median(times['per member']) / np.median(t):7.2f}×"
-        per_training = " ".join(f"{np.median(t) * epochs * -(-window // BATCH):18.0f}" for _, epochs, window in TRAININGS)
+        per_training = " ".join(f"{np.median(t) * s['epochs'] * -(-s['window'] // batch):18.0f}" for s in sizes.values())
         print(f"{device:6s} {name:14s} {1e3 * np.median(t):8.1f} {1e3 * np.percentile(t, 99):8.1f} {speed:>8s} {per_training}")
 
 
@@ -155,7 +165,6 @@ def main(argv=None):
         for name, reason in why.items():
             if reason:
                 print(f"{dev:6s} {name}: not measured ({reason})")
-    print(f"\nPETS training step: batch {BATCH} per member, ensemble 3, 24 × 24, float32")
     for dev in devices:
         _print_training(dev, 10 * a.repeats if dev == "cpu" else 100)
 
