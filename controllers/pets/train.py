@@ -26,7 +26,7 @@ def train_ensemble(model: ProbabilisticEnsemble, inputs: torch.Tensor, targets: 
     history = []
     for _ in range(epochs):
         order = torch.randperm(s, generator=generator, device=generator.device).to(inputs.device)
-        total, count = 0.0, 0
+        total = torch.zeros((), dtype=torch.float64, device=inputs.device)  # summed where the loss is: no sync per step
         for start in range(0, s, batch_size):
             idx = boot[:, order[start:start + batch_size]].T  # (n, E): each member its own samples
             mean, logvar = model(inputs[idx])
@@ -35,7 +35,6 @@ def train_ensemble(model: ProbabilisticEnsemble, inputs: torch.Tensor, targets: 
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            total += float(loss.detach()) * idx.shape[0]
-            count += idx.shape[0]
-        history.append(total / count)
+            total += loss.detach().double() * idx.shape[0]
+        history.append(float(total) / s)
     return history
