@@ -152,10 +152,15 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         prev = (w, v)
         if (t + 1) % proto.episode_frames == 0:
             ep = (t + 1) // proto.episode_frames - 1
-            stats = ctrl.end_episode(ep)
             seg = res[:, t + 1 - proto.episode_frames: t + 1]
-            episodes.append({"episode": ep, "frames_end": t + 1,
-                             "strehl_h": marechal_strehl(seg, scenario.plant.science_wavelength_m).tolist(),
+            strehl_ep = marechal_strehl(seg, scenario.plant.science_wavelength_m)
+            if cls.learns:  # the bar stands still while the controller learns: say why (PETS: minutes)
+                done = f"episode {ep}: {'Strehl' if batch == 1 else 'mean Strehl'} {np.mean(strehl_ep):.3f}"
+                bar.set_postfix_str(done + ", learning…")
+            stats = ctrl.end_episode(ep)
+            if cls.learns:
+                bar.set_postfix_str(done)
+            episodes.append({"episode": ep, "frames_end": t + 1, "strehl_h": strehl_ep.tolist(),
                              "reward": reward[:, t + 1 - proto.episode_frames: t + 1].sum(1).tolist(),
                              **stats})
             if telemetry is not None:

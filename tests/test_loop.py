@@ -129,6 +129,46 @@ def test_the_tuner_takes_the_lowest_of_tied_gains_and_never_an_unstable_one():
     assert choose(grid, [0.80, 0.84, 0.843, 0.85, 0.9], [True, True, True, True, False]) == 3
 
 
+def test_the_progress_bar_says_when_a_learning_controller_learns(monkeypatch):
+    """While ``end_episode`` runs (a PETS retraining takes minutes) the frame bar stands
+    still; its postfix gives the episode's Strehl and says the controller is learning."""
+    import suite.runner as runner
+    from controllers import base
+    from controllers.integrator import Integrator
+
+    class Bar:  # what the runner uses of tqdm
+        def __init__(self, iterable, **_):
+            self.iterable, self.postfix = iterable, ""
+
+        def __iter__(self):
+            return iter(self.iterable)
+
+        def set_postfix_str(self, text):
+            self.postfix = text
+
+        def close(self):
+            pass
+
+    bars, shown = [], []
+    monkeypatch.setattr(runner, "tqdm", lambda iterable, **kw: bars.append(Bar(iterable)) or bars[-1])
+
+    class Learner(Integrator):
+        name, learns = "test-learner", True
+
+        def end_episode(self, episode):
+            shown.append(bars[0].postfix)
+            return {}
+
+    monkeypatch.setitem(base._REGISTRY, Learner.name, Learner)
+    s = load_scenario("mag0", "ci", ["protocol.episodes=2", "protocol.episode_frames=50"])
+    r = run(s, Learner.name, frames=50, settings={"gain": 0.4})
+    label = [f"episode {e['episode']}: Strehl {e['strehl_h'][0]:.3f}" for e in r.episodes]
+    assert len(r.summary["learning_curve"]) == 2 and len(r.episodes) == 5  # and through transient, evaluation
+    assert shown == [text + ", learning…" for text in label]
+    assert bars[0].postfix == label[-1]
+    assert float(label[0].split()[-1]) > 0.1  # a closed loop's Strehl, not a placeholder
+
+
 def test_same_seed_same_result_other_seed_differs():
     s = load_scenario("mag9", "ci")
     a = run(s, "integrator", seed=3, frames=200, settings={"gain": 0.4}, progress=False).summary
