@@ -259,8 +259,10 @@ def main(argv=None) -> int:
     except AobenchError as e:
         print(f"aobench: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("aobench: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as e:
+        kept = getattr(e, "kept", None)  # store.RunInterrupted: the run's telemetry so far
+        print("aobench: interrupted" + (f"; the run's telemetry so far: aobench telemetry {kept}" if kept else ""),
+              file=sys.stderr)
         return 130
     return rc or 0
 

@@ -14,7 +14,9 @@ seed, frames, device, telemetry decimation, code version). Its folder ``<root>/<
 
 A run is written into ``.tmp-<host>-<pid>-<key>/`` and renamed into place, so a process
 killed at any moment leaves a complete run or none; a dead writer's temp folder is
-removed the next time the store is opened. ``index.sqlite`` lists the runs and is
+removed the next time the store is opened. A run stopped with Ctrl-C stores nothing but
+keeps its telemetry so far, ``.interrupted/<key>.mcap`` (the last one per run; read it
+with ``aobench telemetry``). ``index.sqlite`` lists the runs and is
 re-synchronised with the folders on open.
 """
 
@@ -34,7 +36,7 @@ import numpy as np
 
 from .errors import AobenchError
 
-__all__ = ["RunSpec", "RunStore", "StoredRun", "code_version", "default_store_root"]
+__all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "code_version", "default_store_root"]
 
 RUN_FORMAT = 1
 _ROOT = Path(__file__).resolve().parent.parent
@@ -168,6 +170,15 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a run: nothing is stored; ``kept`` is where its telemetry so far went
+    (None: it wrote none)."""
+
+    def __init__(self, kept: Path | None):
+        super().__init__(kept)
+        self.kept = kept
+
+
 class RunStore:
     """Runs on disk under ``root`` (default :func:`default_store_root`), with an SQLite index."""
 
@@ -243,9 +254,21 @@ class RunStore:
         try:
             self._compute(spec, key, tmp, progress)
             self._publish(tmp, key)
+        except KeyboardInterrupt:
+            raise RunInterrupted(self._keep_telemetry(tmp, key)) from None
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         return self.load(key)
+
+    def _keep_telemetry(self, tmp: Path, key: str) -> Path | None:
+        """An interrupted run's telemetry (closed by ``_compute``) → ``.interrupted/<key>.mcap``."""
+        src = tmp / "telemetry.mcap"
+        if not src.is_file():
+            return None
+        dest = self.root / ".interrupted" / f"{key}.mcap"
+        dest.parent.mkdir(exist_ok=True)
+        os.replace(src, dest)
+        return dest
 
     def _compute(self, spec: RunSpec, key: str, tmp: Path, progress: bool) -> None:
         from .calibration import calibrate

@@ -98,3 +98,42 @@ def test_runs_cli_lists_and_filters(tmp_path, capsys):
 def test_load_of_a_missing_run_is_a_clear_error(tmp_path):
     with pytest.raises(AobenchError, match="no run deadbeef in the store"):
         RunStore(tmp_path).load("deadbeef")
+
+
+def _interrupt_at(monkeypatch, frame):
+    """The integrator's act raises KeyboardInterrupt (Ctrl-C) at ``frame``."""
+    from controllers.integrator import Integrator
+    real = Integrator.act
+
+    def act(self, obs):
+        if obs.frame == frame:
+            raise KeyboardInterrupt
+        return real(self, obs)
+
+    monkeypatch.setattr(Integrator, "act", act)
+
+
+def test_an_interrupted_run_stores_nothing_but_keeps_its_telemetry(tmp_path, monkeypatch):
+    from suite.store import RunInterrupted
+    from suite.telemetry import read_telemetry
+    _interrupt_at(monkeypatch, 120)
+    store = RunStore(tmp_path)
+    with pytest.raises(RunInterrupted) as info:
+        store.get(SPEC, progress=False)
+    assert isinstance(info.value, KeyboardInterrupt)  # callers that stop on Ctrl-C still do
+    assert info.value.kept == tmp_path / ".interrupted" / f"{SPEC.key()}.mcap"
+    t = read_telemetry(info.value.kept)
+    assert list(t["metrics_frame"]) == list(range(120)) and t["metadata"]["key"] == SPEC.key()
+    assert not store.has(SPEC) and store.query() == []
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp")]
+    assert RunStore(tmp_path).query() == []  # reopened: the kept file is no run
+
+
+def test_the_cli_says_where_an_interrupted_runs_telemetry_is(tmp_path, monkeypatch, capsys):
+    from suite.cli import main
+    _interrupt_at(monkeypatch, 30)
+    rc = main(["run", "mag0", "integrator", "--frames", "60", "--set", "controller.gain=0.4",
+               "--store", str(tmp_path), "--json"])
+    kept = next((tmp_path / ".interrupted").glob("*.mcap"))
+    assert rc == 130
+    assert capsys.readouterr().err.strip() == f"aobench: interrupted; the run's telemetry so far: aobench telemetry {kept}"
