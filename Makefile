@@ -29,18 +29,18 @@ test-slow: setup
 	$(PY) -m pytest -q --runslow
 
 bench: setup
-	$(PY) -m suite.bench
+	$(PY) -m suite.tools.bench
 
 bench-pets: setup
-	$(PY) -m suite.bench_pets
+	$(PY) -m suite.tools.bench_pets
 
 # OOPAO 1.0 (an optional extra, installed here only) and this plant, closed loop side by side
 bench-oopao: setup
 	$(PY) -m pip install -q -e '.[oopao]'
-	$(PY) -m suite.bench_oopao
+	$(PY) -m suite.tools.bench_oopao
 
 convergence: setup
-	$(PY) -m suite.convergence --profile $(if $(filter ci,$(PROFILE)),quick,$(PROFILE))
+	$(PY) -m suite.tools.convergence --profile $(if $(filter ci,$(PROFILE)),quick,$(PROFILE))
 
 # Figures and tables read the run store (results/store) and run only what is missing.
 $(FIGURES): setup

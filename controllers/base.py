@@ -3,7 +3,7 @@
 A controller is a class with a ``name``, registered with :func:`register` (in-tree) or
 through the ``aobench.controllers`` entry-point group (out of tree). The runner calls::
 
-    reset(calibration, rng, settings) once, then per frame
+    reset(calibration, rng, settings) once (settings: the class's ``Settings``), then per frame
     act(observation) -> command           # absolute DM command (B, n_act), m
     observe(transition)                   # the frame's outcome, for online learning
     end_episode(episode) -> dict          # every ``protocol.episode_frames`` frames
@@ -20,10 +20,25 @@ from typing import Any, ClassVar
 import torch
 
 from suite.calibration import Calibration
-from suite.errors import ConfigError, UnknownNameError
+from suite.errors import UnknownNameError
 
-__all__ = ["Observation", "Transition", "Controller", "register", "registry", "get_controller",
-           "controller_settings", "per_loop", "rounded"]
+__all__ = ["Observation", "Transition", "Controller", "Settings", "PerLoop", "register", "registry",
+           "get_controller", "per_loop", "per_loop_values", "rounded"]
+
+#: a setting that tuning may give one value per loop of a batch (:func:`per_loop`)
+PerLoop = float | tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Base of a controller's settings: a frozen dataclass whose fields (with units in their
+    names) are the settings and whose defaults are their only source. Scenarios override
+    them under ``[controllers.<name>]`` and the CLI with ``--set controller.<field>=…``;
+    values are converted and type-checked like the scenario config (``suite/config.py``),
+    then :meth:`check` tests their ranges with ``suite.config.require``."""
+
+    def check(self, key: str) -> None:
+        """Raise ``ConfigError`` naming ``key.<field>`` for a value out of range."""
 
 
 @dataclass
@@ -55,9 +70,8 @@ class Controller(ABC):
     Class attributes: ``name`` (registry key), ``privileged`` (reads the oracle),
     ``zero_delay`` (its command is applied in the same frame; privileged only),
     ``learns`` (gets the learning episodes), ``tunable`` (a setting that 0 means "tuned"),
-    ``defaults`` (settings and their default values; scenarios override them under
-    ``[controllers.<name>]``). A list-valued ``tunable`` setting gives one value per loop
-    of a batch. ``tune_grid`` replaces ``protocol.tune_gains`` for the tunable;
+    ``Settings`` (its settings dataclass, a :class:`Settings` subclass). A list-valued
+    ``tunable`` setting (type :data:`PerLoop`) gives one value per loop of a batch. ``tune_grid`` replaces ``protocol.tune_gains`` for the tunable;
     ``borrowed`` maps a setting to the controller whose tuned value fills it when 0;
     ``budget_setting`` names a frames setting that 0 fills with the learning budget.
     """
@@ -67,12 +81,12 @@ class Controller(ABC):
     zero_delay: ClassVar[bool] = False
     learns: ClassVar[bool] = False  # gets ``protocol.episodes`` episodes before evaluation
     tunable: ClassVar[str | None] = None  # setting grid-searched by ``aobench tune`` when 0
-    defaults: ClassVar[dict] = {}
+    Settings: ClassVar[type[Settings]] = Settings
     tune_grid: ClassVar[tuple[float, ...] | None] = None
     borrowed: ClassVar[dict[str, str]] = {}
     budget_setting: ClassVar[str | None] = None
 
-    def reset(self, calibration: Calibration, rng: torch.Generator, settings: dict,
+    def reset(self, calibration: Calibration, rng: torch.Generator, settings: Settings,
               device="cpu", dtype=torch.float32, batch: int = 1) -> None:
         self.calibration, self.rng, self.settings = calibration, rng, settings
         self.device, self.dtype, self.batch = torch.device(device), dtype, batch
@@ -96,6 +110,11 @@ def per_loop(value, device, dtype) -> torch.Tensor:
     """A scalar setting, or one value per loop of a batch as a (B, 1) column (e.g. tuning gains)."""
     v = torch.as_tensor(value, device=device, dtype=dtype)
     return v.reshape(-1, 1) if v.ndim else v
+
+
+def per_loop_values(value) -> tuple:
+    """A :data:`PerLoop` setting as a tuple of its values (for range checks)."""
+    return tuple(value) if isinstance(value, (list, tuple)) else (value,)
 
 
 def rounded(t: torch.Tensor, digits: int = 4):
@@ -135,14 +154,3 @@ def get_controller(name: str) -> type[Controller]:
         raise UnknownNameError("controller", name, reg)
     return reg[name]
 
-
-def controller_settings(cls: type[Controller], scenario_settings: dict, overrides: dict) -> dict:
-    """Defaults < scenario ``[controllers.<name>]`` < explicit overrides; unknown keys rejected."""
-    out = dict(cls.defaults)
-    for where, src in (("controllers." + cls.name, scenario_settings), ("--set", overrides)):
-        for k, v in src.items():
-            if k not in cls.defaults:
-                raise ConfigError(f"{where}: unknown setting {k!r} for controller {cls.name!r}; "
-                                  f"valid: {', '.join(sorted(cls.defaults)) or 'none'}")
-            out[k] = v
-    return out

@@ -6,17 +6,20 @@ Tikhonov-regularised least-squares solution on the last ``window`` frames,
 
     F = Y·Xᵀ·(X·Xᵀ + λ·I)⁻¹,  λ = α·tr(X·Xᵀ)/n_features,
 
-with α chosen from ``reg_grid`` by the error on the last ``heldout`` fraction of the
-window (fitted on the rest), then refitted on the whole window; F is refreshed every
-``refresh`` frames. The fit is float64; one eigendecomposition serves every α.
+with α chosen from ``reg_grid`` by the error on the last ``heldout_fraction`` of the
+window (fitted on the rest), then refitted on the whole window of ``window_frames``; F is
+refreshed every ``refresh_frames`` frames. The fit is float64; one eigendecomposition serves every α.
 """
+
+from dataclasses import dataclass
 
 import torch
 
+from suite.config import require
 from .base import register
-from .predictive import PredictiveController
+from .predictive import PredictiveController, PredictiveSettings
 
-__all__ = ["EOF", "fit_predictor", "regression_pairs"]
+__all__ = ["EOF", "EOFSettings", "fit_predictor", "regression_pairs"]
 
 
 def regression_pairs(p: torch.Tensor, history: int, ahead: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -50,32 +53,47 @@ def fit_predictor(p: torch.Tensor, history: int, ahead: int, alphas, heldout: fl
     return _solutions(x, y, chosen)[:, 0], chosen[:, 0]
 
 
+@dataclass(frozen=True)
+class EOFSettings(PredictiveSettings):
+    history_frames: int = 4  # n: past POL vectors of all modes in the features
+    window_frames: int = 4000  # frames of POL telemetry fitted
+    refresh_frames: int = 400  # frames between refits
+    reg_grid: tuple[float, ...] = (1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)  # α candidates (relative)
+    heldout_fraction: float = 0.2  # the window's last fraction on which α is chosen
+
+    def check(self, key):
+        super().check(key)
+        for name in ("history_frames", "window_frames", "refresh_frames"):
+            require(getattr(self, name) >= 1, f"{key}.{name}", f"must be ≥ 1, got {getattr(self, name)}")
+        require(len(self.reg_grid) > 0 and all(a > 0 for a in self.reg_grid), f"{key}.reg_grid",
+                f"must be a non-empty list of positive numbers, got {list(self.reg_grid)}")
+        require(0 < self.heldout_fraction < 1, f"{key}.heldout_fraction",
+                f"must be in (0, 1), got {self.heldout_fraction}")
+
+
 @register
 class EOF(PredictiveController):
     name = "eof"
-    #: history n (frames of all modes), window (frames fitted), refresh (frames between
-    #: refits), reg_grid (α candidates), heldout (fraction of the window for choosing α).
-    defaults = {**PredictiveController.COMMON_DEFAULTS, "history": 4, "window": 4000, "refresh": 400,
-                "reg_grid": [1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0], "heldout": 0.2}
+    Settings = EOFSettings
 
     def telemetry_capacity(self) -> int:
-        return int(self.settings["window"])
+        return self.settings.window_frames
 
     def identify(self, telemetry: torch.Tensor) -> None:
         self._fit()
 
     def _fit(self) -> None:
         s = self.settings
-        f, alpha = fit_predictor(self.telemetry.last(int(s["window"])), int(s["history"]), self.delay,
-                                 s["reg_grid"], float(s["heldout"]))
+        f, alpha = fit_predictor(self.telemetry.last(s.window_frames), s.history_frames, self.delay,
+                                 s.reg_grid, s.heldout_fraction)
         self.F, self.alpha = f.to(self.dtype), alpha
         self.frames_since_fit = 0
 
     def predict(self, pol: torch.Tensor) -> torch.Tensor:
-        if self.frames_since_fit == int(self.settings["refresh"]):
+        if self.frames_since_fit == self.settings.refresh_frames:
             self._fit()
         self.frames_since_fit += 1
-        n = int(self.settings["history"])
+        n = self.settings.history_frames
         x = self.telemetry.last(n).transpose(1, 2).reshape(pol.shape[0], -1)
         return torch.einsum("bmf,bf->bm", self.F, x)
 

@@ -17,15 +17,18 @@ against python-control and filterpy in the tests).
 The LQG output is blended into the command with the loop gain k (controllers/predictive.py).
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
+from suite.config import require
 from .ar2 import AR2Model, identify_ar2, spectral_radius
 from .base import register
-from .predictive import PredictiveController
+from .predictive import PredictiveController, PredictiveSettings
 from .riccati import kalman_gain, lq_gain
 
-__all__ = ["LQG", "kalman_filter_gain", "kalman_update", "delay_control_gain", "transition_matrix"]
+__all__ = ["LQG", "LQGSettings", "kalman_filter_gain", "kalman_update", "delay_control_gain", "transition_matrix"]
 
 
 def transition_matrix(a: np.ndarray) -> np.ndarray:
@@ -69,24 +72,36 @@ def kalman_update(state: torch.Tensor, z: torch.Tensor, a: torch.Tensor, gain: t
     return prior + gain * (z - prior[..., 0]).unsqueeze(-1)
 
 
+@dataclass(frozen=True)
+class LQGSettings(PredictiveSettings):
+    ar_lags: int = 10  # autocovariance lags (frames) of the AR(2) fit
+    radius: float = 0.999  # the largest AR(2) root modulus allowed (< 1: a stable model)
+    control_weight: float = 1e-4  # ρ of the LQ cost, relative to the residual variance's weight 1
+    warmup_frames: int = 100  # telemetry frames the Kalman filter runs over before the switch
+
+    def check(self, key):
+        super().check(key)
+        require(self.ar_lags >= 2, f"{key}.ar_lags", f"must be ≥ 2, got {self.ar_lags}")
+        require(0 < self.radius < 1, f"{key}.radius", f"must be in (0, 1), got {self.radius}")
+        require(self.control_weight >= 0, f"{key}.control_weight", f"must be ≥ 0, got {self.control_weight}")
+        require(self.warmup_frames >= 1, f"{key}.warmup_frames", f"must be ≥ 1, got {self.warmup_frames}")
+
+
 @register
 class LQG(PredictiveController):
     name = "lqg"
-    #: ar_lags: autocovariance lags of the AR(2) fit; radius: the largest root modulus allowed;
-    #: control_weight: ρ of the LQ cost (relative to the residual variance weight 1).
-    defaults = {**PredictiveController.COMMON_DEFAULTS, "ar_lags": 10, "radius": 0.999,
-                "control_weight": 1e-4, "warmup_frames": 100}
+    Settings = LQGSettings
 
     def identify(self, telemetry: torch.Tensor) -> None:
         b, t, m = telemetry.shape
         z = telemetry.double().cpu().numpy().transpose(1, 0, 2).reshape(t, b * m)
-        self.model = identify_ar2(z, int(self.settings["ar_lags"]), float(self.settings["radius"]))
+        self.model = identify_ar2(z, self.settings.ar_lags, self.settings.radius)
         gain, _ = kalman_filter_gain(self.model)
-        k = delay_control_gain(self.model.a, self.delay, float(self.settings["control_weight"]))
+        k = delay_control_gain(self.model.a, self.delay, self.settings.control_weight)
         as_t = lambda x: torch.as_tensor(x, device=self.device, dtype=self.dtype).reshape(b, m, -1)
         self.a, self.M, self.K = as_t(self.model.a), as_t(gain), as_t(k)
         self.state = torch.zeros(b, m, 2, device=self.device, dtype=self.dtype)
-        for zt in telemetry[:, -int(self.settings["warmup_frames"]):].unbind(1):
+        for zt in telemetry[:, -self.settings.warmup_frames:].unbind(1):
             self.state = kalman_update(self.state, zt, self.a, self.M)
 
     def predict(self, pol: torch.Tensor) -> torch.Tensor:

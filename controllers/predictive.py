@@ -16,14 +16,34 @@ k = 1 loop losing to a blended one at magnitude 10).
 """
 
 from abc import abstractmethod
+from dataclasses import dataclass
 
 import torch
 
-from suite.errors import ConfigError
-from .base import Controller, Observation, per_loop, rounded
+from suite.config import require
+from .base import Controller, Observation, PerLoop, Settings, per_loop, per_loop_values, rounded
 from .pseudo_open_loop import CommandHistory, PseudoOpenLoop
 
-__all__ = ["PredictiveController", "ModalTelemetry"]
+__all__ = ["PredictiveController", "PredictiveSettings", "ModalTelemetry"]
+
+
+@dataclass(frozen=True)
+class PredictiveSettings(Settings):
+    """The settings every POL predictor shares (subclassed by each controller's settings)."""
+
+    #: loop gain (blend) k, dimensionless; 0: tuned per scenario
+    gain: PerLoop = 0.0
+    #: integrator gain while identifying; 0: the integrator's tuned gain
+    integrator_gain: PerLoop = 0.0
+    #: frames of integrator telemetry before the switch; 0: the whole learning budget
+    identification_frames: int = 0
+
+    def check(self, key):
+        for name in ("gain", "integrator_gain"):
+            value = getattr(self, name)
+            require(all(g >= 0 for g in per_loop_values(value)), f"{key}.{name}", f"must be ≥ 0, got {value}")
+        require(self.identification_frames >= 0, f"{key}.identification_frames",
+                f"must be ≥ 0 (0: the learning budget), got {self.identification_frames}")
 
 
 class ModalTelemetry:
@@ -47,7 +67,7 @@ class ModalTelemetry:
 class PredictiveController(Controller):
     """Integrator while identifying, then a blended POL prediction (see the module docstring).
 
-    Subclasses set ``defaults`` (including :data:`COMMON_DEFAULTS`), implement
+    Subclasses set ``Settings`` (a :class:`PredictiveSettings` subclass), implement
     :meth:`identify` and :meth:`predict`, and may override :meth:`telemetry_capacity`.
     """
 
@@ -57,23 +77,20 @@ class PredictiveController(Controller):
     borrowed = {"integrator_gain": "integrator"}
     budget_setting = "identification_frames"
     min_identification_frames = 50
-    #: gain: blend k (0 = tuned); integrator_gain: used while identifying (0 = the tuned
-    #: integrator gain); identification_frames: 0 = the whole learning budget.
-    COMMON_DEFAULTS = {"gain": 0.0, "integrator_gain": 0.0, "identification_frames": 0}
+    Settings = PredictiveSettings
 
     def reset(self, calibration, rng, settings, device="cpu", dtype=torch.float32, batch=1):
         super().reset(calibration, rng, settings, device, dtype, batch)
-        n_id = int(settings["identification_frames"])
-        if n_id < self.min_identification_frames:
-            raise ConfigError(f"controllers.{self.name}.identification_frames: needs ≥ "
-                              f"{self.min_identification_frames} frames of telemetry, got {n_id} "
-                              "(or 0 for the whole learning budget with protocol.episodes > 0)")
+        n_id = settings.identification_frames
+        require(n_id >= self.min_identification_frames, f"controllers.{self.name}.identification_frames",
+                f"needs ≥ {self.min_identification_frames} frames of telemetry, got {n_id} "
+                "(or 0 for the whole learning budget with protocol.episodes > 0)")
         self.identification_frames = n_id
         self.delay = calibration.delay_frames
         self.pol = PseudoOpenLoop(calibration, device, dtype)
         self.C = calibration.tensor("reconstructor", device, dtype)
-        self.gain = per_loop(settings["gain"], self.device, dtype)
-        self.integrator_gain = per_loop(settings["integrator_gain"], self.device, dtype)
+        self.gain = per_loop(settings.gain, self.device, dtype)
+        self.integrator_gain = per_loop(settings.integrator_gain, self.device, dtype)
         zero = torch.zeros(batch, calibration.n_actuators, device=device, dtype=dtype)
         self.command, self.history = zero, CommandHistory(self.delay, zero)
         self.telemetry = ModalTelemetry(batch, max(n_id, self.telemetry_capacity()), calibration.n_modes,

@@ -7,11 +7,24 @@ c ← c − C·w(φ_t + DM(c)) until the update is below ``tolerance`` of the co
 Fitting and aliasing errors remain, as they should.
 """
 
+from dataclasses import dataclass
+
 import torch
 
-from .base import Controller, Observation, register
+from suite.config import require
+from .base import Controller, Observation, Settings, register
 
-__all__ = ["Theoretical"]
+__all__ = ["Theoretical", "TheoreticalSettings"]
+
+
+@dataclass(frozen=True)
+class TheoreticalSettings(Settings):
+    max_iterations: int = 10  # zero-delay loop iterations per frame, at most
+    tolerance: float = 1e-3  # stop when ‖update‖ ≤ tolerance·‖command‖ (relative)
+
+    def check(self, key):
+        require(self.max_iterations >= 1, f"{key}.max_iterations", f"must be ≥ 1, got {self.max_iterations}")
+        require(self.tolerance > 0, f"{key}.tolerance", f"must be > 0, got {self.tolerance}")
 
 
 @register
@@ -19,7 +32,7 @@ class Theoretical(Controller):
     name = "theoretical"
     privileged = True
     zero_delay = True
-    defaults = {"max_iterations": 10, "tolerance": 1e-3}
+    Settings = TheoreticalSettings
 
     def reset(self, calibration, rng, settings, device="cpu", dtype=torch.float32, batch=1):
         super().reset(calibration, rng, settings, device, dtype, batch)
@@ -29,10 +42,10 @@ class Theoretical(Controller):
 
     def act(self, obs: Observation) -> torch.Tensor:
         c = self.command
-        for i in range(int(self.settings["max_iterations"])):
+        for i in range(self.settings.max_iterations):
             update = obs.oracle.noiseless_slopes(c) @ self.C.T
             c = c - update
-            if update.norm() <= self.settings["tolerance"] * c.norm():
+            if update.norm() <= self.settings.tolerance * c.norm():
                 break
         self.iterations.append(i + 1)
         self.command = c

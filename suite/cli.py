@@ -57,8 +57,10 @@ def cmd_run(a):
                    telemetry_every=a.telemetry_every)
     if a.no_store:
         from suite.runner import run
-        _print(run(spec.load(), a.controller, seed=a.seed, frames=a.frames, settings=settings, device=a.device,
-                   progress=not a.json).summary, a.json)
+        from suite.tuning import resolve_settings
+        scenario = spec.load()
+        _print(run(scenario, a.controller, seed=a.seed, frames=a.frames, device=a.device, progress=not a.json,
+                   settings=resolve_settings(scenario, a.controller, settings, a.device)).summary, a.json)
         return
     store = RunStore(a.store)
     reused = store.has(spec) and not a.force
@@ -140,15 +142,16 @@ def cmd_tune(a):
 
 def cmd_controllers(a):
     from controllers.base import _SOURCES, registry
+    from suite.settings import defaults
     reg = registry()
     rows = [{"name": n, "source": _SOURCES.get(n, c.__module__), "privileged": c.privileged,
-             "learns": c.learns, "defaults": c.defaults} for n, c in sorted(reg.items())]
+             "learns": c.learns, "defaults": defaults(c)} for n, c in sorted(reg.items())]
     _print(rows, a.json, lambda rs: "\n".join(
         f"{r['name']:12s} {r['source']:28s} {'privileged ' if r['privileged'] else ''}{r['defaults']}" for r in rs))
 
 
 def cmd_demo(a):
-    from suite.demo import demo
+    from suite.tools.demo import demo
     demo(a.scenario, a.profile, a.out, seed=a.seed, device=a.device)
 
 

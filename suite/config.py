@@ -6,18 +6,22 @@ override them. Units are in the field names (``_m``, ``_hz``, ``_deg``, ``_e``).
 
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass, asdict
 import math
+import types
 import typing
 
 from .errors import ConfigError
 
 __all__ = ["LayerConfig", "AtmosphereConfig", "TelescopeConfig", "WFSConfig", "DMConfig",
            "MisregistrationConfig", "PlantConfig", "CalibrationConfig", "ProtocolConfig",
-           "Scenario", "from_dict", "to_dict"]
+           "Scenario", "from_dict", "require", "to_dict"]
 
 
-def _require(cond: bool, key: str, msg: str):
+def require(cond: bool, key: str, msg: str):
+    """Raise ``ConfigError("<key>: <msg>")`` unless ``cond``: the one-line error of a bad value."""
     if not cond:
         raise ConfigError(f"{key}: {msg}")
+
+
 
 
 @dataclass(frozen=True)
@@ -29,9 +33,9 @@ class LayerConfig:
     L0_m: float = 30.0
 
     def check(self, key):
-        _require(0 < self.fraction <= 1, f"{key}.fraction", f"must be in (0, 1], got {self.fraction}")
-        _require(self.speed_m_s >= 0, f"{key}.speed_m_s", f"must be ≥ 0, got {self.speed_m_s}")
-        _require(self.L0_m > 0, f"{key}.L0_m", f"must be > 0, got {self.L0_m}")
+        require(0 < self.fraction <= 1, f"{key}.fraction", f"must be in (0, 1], got {self.fraction}")
+        require(self.speed_m_s >= 0, f"{key}.speed_m_s", f"must be ≥ 0, got {self.speed_m_s}")
+        require(self.L0_m > 0, f"{key}.L0_m", f"must be > 0, got {self.L0_m}")
 
 
 _PAPER_LAYERS = (LayerConfig(0.70, 15.0, 0.0, 0.0), LayerConfig(0.25, 3.0, 45.0, 4.0),
@@ -44,12 +48,12 @@ class AtmosphereConfig:
     layers: tuple[LayerConfig, ...] = _PAPER_LAYERS
 
     def check(self, key):
-        _require(self.r0_m > 0, f"{key}.r0_m", f"must be > 0 (Fried parameter in m), got {self.r0_m}")
-        _require(len(self.layers) > 0, f"{key}.layers", "needs at least one layer")
+        require(self.r0_m > 0, f"{key}.r0_m", f"must be > 0 (Fried parameter in m), got {self.r0_m}")
+        require(len(self.layers) > 0, f"{key}.layers", "needs at least one layer")
         for i, layer in enumerate(self.layers):
             layer.check(f"{key}.layers[{i}]")
         total = sum(layer.fraction for layer in self.layers)
-        _require(abs(total - 1) < 1e-6, f"{key}.layers", f"Cn² fractions must sum to 1, got {total}")
+        require(abs(total - 1) < 1e-6, f"{key}.layers", f"Cn² fractions must sum to 1, got {total}")
 
 
 @dataclass(frozen=True)
@@ -60,10 +64,10 @@ class TelescopeConfig:
     pupil_samples: int = 8  # pupil pixels per subaperture side
 
     def check(self, key):
-        _require(self.diameter_m > 0, f"{key}.diameter_m", f"must be > 0, got {self.diameter_m}")
-        _require(0 <= self.obstruction < 1, f"{key}.obstruction", f"must be in [0, 1), got {self.obstruction}")
-        _require(self.n_subapertures >= 2, f"{key}.n_subapertures", f"must be ≥ 2, got {self.n_subapertures}")
-        _require(self.pupil_samples >= 4, f"{key}.pupil_samples", f"must be ≥ 4, got {self.pupil_samples}")
+        require(self.diameter_m > 0, f"{key}.diameter_m", f"must be > 0, got {self.diameter_m}")
+        require(0 <= self.obstruction < 1, f"{key}.obstruction", f"must be in [0, 1), got {self.obstruction}")
+        require(self.n_subapertures >= 2, f"{key}.n_subapertures", f"must be ≥ 2, got {self.n_subapertures}")
+        require(self.pupil_samples >= 4, f"{key}.pupil_samples", f"must be ≥ 4, got {self.pupil_samples}")
 
 
 @dataclass(frozen=True)
@@ -76,11 +80,11 @@ class WFSConfig:
     photon_noise: bool = True
 
     def check(self, key):
-        _require(self.wavelength_m > 0, f"{key}.wavelength_m", f"must be > 0, got {self.wavelength_m}")
-        _require(self.pixels >= 2, f"{key}.pixels", f"must be ≥ 2, got {self.pixels}")
-        _require(self.read_noise_e >= 0, f"{key}.read_noise_e", f"must be ≥ 0, got {self.read_noise_e}")
-        _require(self.threshold_sigma >= 0, f"{key}.threshold_sigma", f"must be ≥ 0, got {self.threshold_sigma}")
-        _require(-5 <= self.magnitude <= 25, f"{key}.magnitude", f"must be in [−5, 25], got {self.magnitude}")
+        require(self.wavelength_m > 0, f"{key}.wavelength_m", f"must be > 0, got {self.wavelength_m}")
+        require(self.pixels >= 2, f"{key}.pixels", f"must be ≥ 2, got {self.pixels}")
+        require(self.read_noise_e >= 0, f"{key}.read_noise_e", f"must be ≥ 0, got {self.read_noise_e}")
+        require(self.threshold_sigma >= 0, f"{key}.threshold_sigma", f"must be ≥ 0, got {self.threshold_sigma}")
+        require(-5 <= self.magnitude <= 25, f"{key}.magnitude", f"must be in [−5, 25], got {self.magnitude}")
 
 
 @dataclass(frozen=True)
@@ -89,8 +93,8 @@ class DMConfig:
     stroke_m: float = 10e-6  # commands saturate at ±stroke (3× the largest closed-loop command)
 
     def check(self, key):
-        _require(0 < self.coupling < 1, f"{key}.coupling", f"must be in (0, 1), got {self.coupling}")
-        _require(self.stroke_m > 0, f"{key}.stroke_m", f"must be > 0, got {self.stroke_m}")
+        require(0 < self.coupling < 1, f"{key}.coupling", f"must be in (0, 1), got {self.coupling}")
+        require(self.stroke_m > 0, f"{key}.stroke_m", f"must be > 0, got {self.stroke_m}")
 
 
 @dataclass(frozen=True)
@@ -99,7 +103,7 @@ class MisregistrationConfig:
     angle_deg: float = 0.0  # direction of the DM shift, from +x towards +y
 
     def check(self, key):
-        _require(0 <= self.shift < 1, f"{key}.shift", f"must be in [0, 1) pitch, got {self.shift}")
+        require(0 <= self.shift < 1, f"{key}.shift", f"must be in [0, 1) pitch, got {self.shift}")
 
 
 @dataclass(frozen=True)
@@ -116,9 +120,9 @@ class PlantConfig:
     def check(self, key):
         for f in ("telescope", "atmosphere", "wfs", "dm", "misregistration"):
             getattr(self, f).check(f"{key}.{f}")
-        _require(self.frame_rate_hz > 0, f"{key}.frame_rate_hz", f"must be > 0, got {self.frame_rate_hz}")
-        _require(self.delay_frames in (1, 2, 3), f"{key}.delay_frames", f"must be 1, 2 or 3, got {self.delay_frames}")
-        _require(self.science_wavelength_m > 0, f"{key}.science_wavelength_m", "must be > 0")
+        require(self.frame_rate_hz > 0, f"{key}.frame_rate_hz", f"must be > 0, got {self.frame_rate_hz}")
+        require(self.delay_frames in (1, 2, 3), f"{key}.delay_frames", f"must be 1, 2 or 3, got {self.delay_frames}")
+        require(self.science_wavelength_m > 0, f"{key}.science_wavelength_m", "must be > 0")
 
     @property
     def n_actuators_side(self) -> int:
@@ -132,9 +136,9 @@ class CalibrationConfig:
     push_m: float = 10e-9  # push–pull amplitude (m OPD)
 
     def check(self, key):
-        _require(self.max_condition > 1, f"{key}.max_condition", f"must be > 1, got {self.max_condition}")
-        _require(self.n_modes >= 0, f"{key}.n_modes", f"must be ≥ 0, got {self.n_modes}")
-        _require(self.push_m > 0, f"{key}.push_m", f"must be > 0, got {self.push_m}")
+        require(self.max_condition > 1, f"{key}.max_condition", f"must be > 1, got {self.max_condition}")
+        require(self.n_modes >= 0, f"{key}.n_modes", f"must be ≥ 0, got {self.n_modes}")
+        require(self.push_m > 0, f"{key}.push_m", f"must be > 0, got {self.push_m}")
 
 
 @dataclass(frozen=True)
@@ -151,16 +155,16 @@ class ProtocolConfig:
     contrast_every: int = 10  # accumulate the long-exposure contrast every k-th evaluation frame (0: off)
 
     def check(self, key):
-        _require(self.frames > 0, f"{key}.frames", f"must be > 0, got {self.frames}")
-        _require(self.transient_frames >= 0, f"{key}.transient_frames", "must be ≥ 0")
-        _require(self.episode_frames > 0, f"{key}.episode_frames", "must be > 0")
-        _require(self.episodes >= 0, f"{key}.episodes", "must be ≥ 0")
-        _require(len(self.tune_gains) > 0 and all(0 < g < 2 for g in self.tune_gains),
+        require(self.frames > 0, f"{key}.frames", f"must be > 0, got {self.frames}")
+        require(self.transient_frames >= 0, f"{key}.transient_frames", "must be ≥ 0")
+        require(self.episode_frames > 0, f"{key}.episode_frames", "must be > 0")
+        require(self.episodes >= 0, f"{key}.episodes", "must be ≥ 0")
+        require(len(self.tune_gains) > 0 and all(0 < g < 2 for g in self.tune_gains),
                  f"{key}.tune_gains", f"must be a non-empty list of gains in (0, 2), got {self.tune_gains}")
-        _require(self.tune_frames > 0, f"{key}.tune_frames", "must be > 0")
-        _require(0 < self.unstable_factor, f"{key}.unstable_factor", "must be > 0")
-        _require(self.unstable_window > 0, f"{key}.unstable_window", "must be > 0")
-        _require(self.contrast_every >= 0, f"{key}.contrast_every", "must be ≥ 0 (0 switches it off)")
+        require(self.tune_frames > 0, f"{key}.tune_frames", "must be > 0")
+        require(0 < self.unstable_factor, f"{key}.unstable_factor", "must be > 0")
+        require(self.unstable_window > 0, f"{key}.unstable_window", "must be > 0")
+        require(self.contrast_every >= 0, f"{key}.contrast_every", "must be ≥ 0 (0 switches it off)")
 
 
 @dataclass(frozen=True)
@@ -177,16 +181,41 @@ class Scenario:
         self.plant.check("plant")
         self.calibration.check("calibration")
         self.protocol.check("protocol")
-        _require(isinstance(self.controllers, dict), "controllers", "must be a table of tables")
+        require(isinstance(self.controllers, dict), "controllers", "must be a table of tables")
 
 
 def _type_name(tp) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
-def _convert(value, tp, key: str):
-    """Convert a TOML value to ``tp`` (a dataclass, tuple[X, ...], int, float, bool, str, dict)."""
+def _expected(tp) -> str:
+    """How an error names what ``tp`` accepts."""
     origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_expected(arm) for arm in typing.get_args(tp))
+    if origin is typing.Literal:
+        return "one of " + ", ".join(repr(c) for c in typing.get_args(tp))
+    if origin is tuple:
+        elem = typing.get_args(tp)[0]
+        return "a list of " + {bool: "booleans", int: "integers", float: "numbers", str: "strings"}.get(elem, "tables")
+    return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}.get(tp, "a table")
+
+
+def _convert(value, tp, key: str):
+    """Convert a TOML value to ``tp`` (a dataclass, tuple[X, ...], int, float, bool, str, dict,
+    a ``Literal`` of choices, or a union of these tried in order)."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        for arm in typing.get_args(tp):
+            try:
+                return _convert(value, arm, key)
+            except ConfigError:
+                pass
+        raise ConfigError(f"{key}: expected {_expected(tp)}, got {value!r}")
+    if origin is typing.Literal:
+        if isinstance(value, bool) or value not in typing.get_args(tp):
+            raise ConfigError(f"{key}: {value!r}; valid choices: {', '.join(map(str, typing.get_args(tp)))}")
+        return value
     if is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")

@@ -14,7 +14,11 @@ import math
 import numpy as np
 import torch
 
-__all__ = ["CoronagraphImager", "ContrastAccumulator", "azimuthal_profile", "band_mean", "separation_map"]
+__all__ = ["CONTRAST_BANDS", "CoronagraphImager", "ContrastAccumulator", "azimuthal_profile", "band_mean",
+           "separation_map"]
+
+#: separation bands (λ/D at paper size, control radius 11.5 λ/D; scaled for other sizes)
+CONTRAST_BANDS = {"2_5": (2.0, 5.0), "5_8": (5.0, 8.0), "8_11": (8.0, 11.0), "12_15": (12.0, 15.0)}
 
 
 class CoronagraphImager:

@@ -16,7 +16,7 @@ import torch
 
 from scenarios import load_scenario
 from .calibration import calibrate
-from .metrics import strehl_per_frame
+from .metrics import strehl_per_frame, voltage_reward
 from .plant import Plant
 
 __all__ = ["AOEnv", "AOVectorEnv", "ENV_ID"]
@@ -66,7 +66,7 @@ class _Loop:
         self.plant.apply(self.command)
         self.plant.step()
         obs = self._observe()
-        reward = -(self._w @ self.C.T).pow(2).sum(1).numpy().astype(np.float64) / (self.n_act * self.scale ** 2)
+        reward = voltage_reward(self._w @ self.C.T).numpy().astype(np.float64) / (self.n_act * self.scale ** 2)
         self.steps += 1
         return obs, reward, self.steps >= self.max_steps
 

@@ -1,10 +1,18 @@
-"""Loop metrics: Maréchal Strehl, residual rms, stability, latency (numpy, float64)."""
+"""Loop metrics: Maréchal Strehl, residual rms, stability, latency (numpy, float64), and the
+paper's reward (torch)."""
 
 import math
 
 import numpy as np
 
-__all__ = ["marechal_strehl", "strehl_per_frame", "find_instability", "latency_summary"]
+__all__ = ["marechal_strehl", "strehl_per_frame", "find_instability", "latency_summary", "voltage_reward"]
+
+
+def voltage_reward(residual_voltages, dim=-1):
+    """The paper's reward −‖r‖², r = C·w the residual voltages (m), summed over ``dim``
+    (the actuators: (…, n_act) with dim −1, or actuator images (…, H, W) zero off the
+    actuators with dim (−2, −1)); m². The loop, the gymnasium env and PETS's planner use it."""
+    return -residual_voltages.pow(2).sum(dim)
 
 
 def marechal_strehl(rms_m: np.ndarray, wavelength: float, axis=-1) -> np.ndarray:

@@ -7,15 +7,16 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from controllers.base import Observation, Transition, controller_settings, get_controller
+from controllers.base import Observation, Transition, get_controller
 from .calibration import calibrate
-from .contrast import ContrastAccumulator, CoronagraphImager, band_mean
-from .config import Scenario
+from .contrast import CONTRAST_BANDS, ContrastAccumulator, CoronagraphImager, band_mean
+from .config import Scenario, to_dict
 from .errors import AobenchError
-from .metrics import find_instability, latency_summary, marechal_strehl, strehl_per_frame
+from .metrics import find_instability, latency_summary, marechal_strehl, strehl_per_frame, voltage_reward
 from .plant import Plant
+from .settings import controller_settings, resolve
 
-__all__ = ["RunResult", "run", "resolve_device", "resolve_settings"]
+__all__ = ["RunResult", "run", "resolve_device"]
 
 
 def resolve_device(device: str) -> torch.device:
@@ -40,35 +41,6 @@ class RunResult:
     contrast: np.ndarray | None = None  # (B, M, M) raw contrast map, 2 px per λ/D (suite/contrast.py)
 
 
-#: separation bands (λ/D at paper size, control radius 11.5 λ/D; scaled for other sizes)
-CONTRAST_BANDS = {"2_5": (2.0, 5.0), "5_8": (5.0, 8.0), "8_11": (8.0, 11.0), "12_15": (12.0, 15.0)}
-
-
-def resolve_settings(cls, scenario: Scenario, overrides: dict, learning_frames: int, device="cpu") -> dict:
-    """The controller's settings with every 0 placeholder filled: its tuned ``tunable``,
-    the tuned values it ``borrowed`` from another controller, its ``budget_setting``."""
-    from .tuning import tuned_value
-
-    cfg = controller_settings(cls, scenario.controllers.get(cls.name, {}), overrides)
-    if cls.tunable and _is_zero(cfg[cls.tunable]):
-        cfg[cls.tunable] = tuned_value(scenario, cls.name, device=device)["best"]
-    for key, other in cls.borrowed.items():
-        if _is_zero(cfg[key]):
-            cfg[key] = tuned_value(scenario, other, device=device)["best"]
-    key = cls.budget_setting
-    if key:
-        if cfg[key] == 0:
-            cfg[key] = learning_frames
-        if cfg[key] > learning_frames:
-            raise AobenchError(f"controllers.{cls.name}.{key} = {cfg[key]} exceeds the learning budget "
-                               f"protocol.episodes × episode_frames = {learning_frames} frames")
-    return cfg
-
-
-def _is_zero(value) -> bool:
-    return not isinstance(value, (list, tuple, np.ndarray)) and value == 0
-
-
 def _sync(device):
     if device.type == "cuda":
         torch.cuda.synchronize(device)
@@ -83,7 +55,9 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     Parameters
     ----------
     seed : overrides ``protocol.seed``. frames : overrides ``protocol.frames`` (evaluation).
-    settings : controller settings overriding the scenario's ``[controllers.<name>]``.
+    settings : the controller's settings, a ``Settings`` instance or a dict overriding the
+        scenario's ``[controllers.<name>]``; a tuned placeholder (0) left is an error, so
+        tuned settings come resolved (``suite.tuning.resolve_settings``).
     batch : independent loops stepped together (a list-valued setting gives one per loop).
     record_actuators : indices of actuators whose commands are kept every frame.
     telemetry : a :class:`suite.telemetry.TelemetryWriter` fed every frame (None: off).
@@ -96,7 +70,9 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         raise AobenchError(f"--frames must be > 0, got {frames}")
     cls = get_controller(controller)
     learn = proto.episodes * proto.episode_frames if cls.learns else 0
-    cfg = resolve_settings(cls, scenario, settings or {}, learn, device)
+    if not isinstance(settings, cls.Settings):
+        settings = controller_settings(cls, scenario.controllers.get(cls.name, {}), settings or {})
+    cfg = resolve(cls, settings, learn)  # fills the learning budget; tuned values must be given
     calib = calibrate(scenario)
     plant = Plant(scenario.plant, batch=batch, seed=seed, device=dev, shared_turbulence=shared_turbulence)
     ctrl = cls()
@@ -125,7 +101,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         if telemetry is not None and t in phases:
             telemetry.event(t, "phase", phases[t])
         w = plant.measure()
-        reward[:, t] = -(w @ recon.T).pow(2).sum(1).cpu().numpy()
+        reward[:, t] = voltage_reward(w @ recon.T).cpu().numpy()
         if prev is not None:
             ctrl.observe(Transition(t - 1, prev[0], prev[1], w))
         obs = Observation(t, w, plant.oracle if cls.privileged else None)
@@ -184,7 +160,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         **latency_summary(lat[start_eval:].tolist()),
         "stable": one([bool(u < 0) for u in unstable]),
         "unstable_frame": one([int(u) if u >= 0 else None for u in unstable]),
-        "settings": {k: (v if not isinstance(v, np.ndarray) else v.tolist()) for k, v in cfg.items()},
+        "settings": to_dict(cfg),
         **ctrl.info(),
         "n_actuators": calib.n_actuators, "n_modes": calib.n_modes,
     }

@@ -23,7 +23,6 @@ re-synchronised with the folders on open.
 from dataclasses import asdict, dataclass, field
 import functools
 import hashlib
-import inspect
 import json
 import os
 from pathlib import Path
@@ -35,43 +34,12 @@ import time
 import numpy as np
 
 from .errors import AobenchError
+from .version import code_version, controller_source
 
-__all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "code_version", "default_store_root"]
+__all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "default_store_root"]
 
 RUN_FORMAT = 1
-_ROOT = Path(__file__).resolve().parent.parent
 _HOST = socket.gethostname().replace("-", "_")
-
-
-#: in-tree sources that do not change a run's numbers (tools around the loop)
-_NOT_IN_RUNS = {"suite/cli.py", "suite/store.py", "suite/sweep.py", "suite/demo.py", "suite/bench.py",
-                "suite/bench_pets.py", "suite/bench_oopao.py", "suite/convergence.py", "suite/gym_env.py", "suite/report",
-                "controllers/conformance.py", "controllers/pets/probe.py"}
-
-
-@functools.cache
-def code_version() -> str:
-    """Hash of the in-tree sources that make a run (plant, calibration, runner, metrics,
-    controllers, scenarios: .py, .toml and the PETS kernel's .cpp); editing one is a new
-    version. Tools in ``_NOT_IN_RUNS`` are left out."""
-    h = hashlib.sha256()
-    for pkg in ("suite", "controllers", "scenarios"):
-        for p in sorted((_ROOT / pkg).rglob("*")):
-            rel = p.relative_to(_ROOT)
-            if any(str(rel) == x or str(rel).startswith(x + "/") for x in _NOT_IN_RUNS):
-                continue
-            if p.suffix in (".py", ".toml", ".cpp") and "__pycache__" not in p.parts:
-                h.update(str(p.relative_to(_ROOT)).encode())
-                h.update(p.read_bytes())
-    return h.hexdigest()[:12]
-
-
-def _controller_source(cls) -> str:
-    """In-tree controllers are covered by :func:`code_version`; a plugin's module is hashed."""
-    mod = inspect.getmodule(cls)
-    if mod is None or Path(inspect.getfile(mod)).resolve().is_relative_to(_ROOT):
-        return "in-tree"
-    return hashlib.sha256(inspect.getsource(mod).encode()).hexdigest()[:12]
 
 
 def default_store_root() -> Path:
@@ -108,7 +76,7 @@ class RunSpec:
         cls = get_controller(self.controller)
         if self.telemetry_every < 0:
             raise AobenchError(f"telemetry every = {self.telemetry_every}: must be ≥ 0 (0 = off)")
-        return {"format": RUN_FORMAT, "code_version": code_version(), "controller_source": _controller_source(cls),
+        return {"format": RUN_FORMAT, "code_version": code_version(), "controller_source": controller_source(cls),
                 "scenario": to_dict(self.load()), **{k: v for k, v in asdict(self).items() if k != "scenario"},
                 "scenario_name": self.scenario}
 
@@ -274,6 +242,7 @@ class RunStore:
         from .calibration import calibrate
         from .runner import run
         from .telemetry import TelemetryWriter
+        from .tuning import resolve_settings
         config = spec.config()
         scenario = spec.load()
         actuator = _central_actuator(calibrate(scenario))
@@ -283,8 +252,9 @@ class RunStore:
                                    metadata={"scenario": spec.scenario, "profile": spec.profile,
                                              "controller": spec.controller, "seed": spec.seed, "key": key,
                                              "every": spec.telemetry_every})
+        settings = resolve_settings(scenario, spec.controller, dict(spec.settings), spec.device)
         try:
-            r = run(scenario, spec.controller, seed=spec.seed, frames=spec.frames, settings=dict(spec.settings),
+            r = run(scenario, spec.controller, seed=spec.seed, frames=spec.frames, settings=settings,
                     device=spec.device, progress=progress, record_actuators=(actuator,), telemetry=tele)
         finally:
             if tele is not None:

@@ -37,25 +37,30 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def expand(scenarios, controllers, seeds, profile="ci", **spec_fields) -> list[RunSpec]:
-    """The sweep's runs; names are checked here so a typo fails before anything runs."""
+    """The sweep's runs; names and settings are checked here so a typo fails before anything runs."""
     from controllers.base import get_controller
     from scenarios import load_scenario
+    from .settings import controller_settings
     for s in scenarios:
-        load_scenario(s, profile)
-    for c in controllers:
-        get_controller(c)
+        scenario = load_scenario(s, profile, list(spec_fields.get("overrides", ())))
+        for c in controllers:
+            cls = get_controller(c)
+            controller_settings(cls, scenario.controllers.get(c, {}), spec_fields.get("settings", {}))
     return [RunSpec(s, c, profile, seed, **spec_fields) for s in scenarios for c in controllers for seed in seeds]
 
 
 def _tunings(specs) -> list[tuple]:
     """Unique (scenario, profile, overrides, controller to tune, device) the runs will ask for."""
     from controllers.base import get_controller
+    from .settings import controller_settings, tuned_placeholders
     need = []
     for sp in specs:
         cls = get_controller(sp.controller)
-        names = ([cls.name] if cls.tunable and cls.tunable not in sp.settings else [])
-        names += [other for key, other in cls.borrowed.items() if key not in sp.settings]
-        for name in names:
+        try:
+            settings = controller_settings(cls, sp.load().controllers.get(cls.name, {}), sp.settings)
+        except AobenchError:
+            continue  # the run fails on its own and is reported with the others
+        for name in dict.fromkeys(tuned_placeholders(cls, settings).values()):
             t = (sp.scenario, sp.profile, sp.overrides, name, sp.device)
             if t not in need:
                 need.append(t)

@@ -1,31 +1,43 @@
-"""Grid search of a controller's ``tunable`` setting on H-band Strehl, cached per scenario."""
+"""Grid search of a controller's ``tunable`` setting on H-band Strehl, cached per scenario,
+and the settings of a run with every tuned placeholder filled (:func:`resolve_settings`)."""
 
 import hashlib
 import json
 import os
 import tempfile
 
+from controllers.base import get_controller
 from .calibration import cache_dir
 from .config import to_dict
 from .errors import AobenchError
+from .runner import run
+from .settings import controller_settings, defaults, resolve
+from .version import code_version
 
-__all__ = ["choose", "tune", "tuned_value", "tuning_key"]
+__all__ = ["choose", "resolve_settings", "tune", "tuned_value", "tuning_key"]
 
 TUNING_VERSION = 3
-#: values whose Strehl is within this of the best count as tied; the lowest tied value wins
-#: (a flat optimum next to the stability edge: EOF at 14 % MR diverged on 2 of 3 seeds at
-#: the top of a 0.7–0.8 tie tuned on seed 0)
+#: values whose Strehl is within this of the best count as tied; the lowest tied value wins,
+#: the one farther from the stability edge of a flat optimum
 TIE_STREHL = 0.002
+
+
+def resolve_settings(scenario, controller: str, overrides: dict | None = None, device: str = "cpu"):
+    """The controller's ``Settings`` for a run of ``scenario``: defaults < the scenario's
+    ``[controllers.<name>]`` < ``overrides``, each 0 placeholder filled (tuned values from
+    :func:`tuned_value`, computed once per scenario and cached; the learning budget)."""
+    cls = get_controller(controller)
+    learn = scenario.protocol.episodes * scenario.protocol.episode_frames if cls.learns else 0
+    settings = controller_settings(cls, scenario.controllers.get(cls.name, {}), overrides or {})
+    return resolve(cls, settings, learn, lambda other: tuned_value(scenario, other, device=device)["best"])
 
 
 def tuning_key(scenario, controller: str) -> str:
     """Hash of the scenario, the controller, its defaults and its grid, and the code that
     runs it (``code_version``: a tuning made on an older plant is not reused)."""
-    from controllers.base import get_controller
-    from .store import code_version
     cls = get_controller(controller)
     payload = {"v": TUNING_VERSION, "scenario": to_dict(scenario), "controller": controller,
-               "defaults": cls.defaults, "grid": cls.tune_grid, "code": code_version()}
+               "defaults": defaults(cls), "grid": cls.tune_grid, "code": code_version()}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -37,15 +49,13 @@ def tune(scenario, controller: str, device: str = "cpu", progress: bool = True) 
     skipped (misregistration narrows the stable range); among values within
     ``TIE_STREHL`` of the best Strehl the lowest is taken. Raises if none is stable.
     """
-    from controllers.base import get_controller
-    from .runner import run
-
     cls = get_controller(controller)
     if not cls.tunable:
         raise AobenchError(f"controller {controller!r} has no tunable setting")
     grid = list(cls.tune_grid or scenario.protocol.tune_gains)
     result = run(scenario, controller, frames=scenario.protocol.tune_frames,
-                 settings={cls.tunable: grid}, device=device, batch=len(grid),
+                 settings=resolve_settings(scenario, controller, {cls.tunable: grid}, device),
+                 device=device, batch=len(grid),
                  shared_turbulence=True, progress=progress)
     s = result.summary
     strehl = s["strehl_h"] if len(grid) > 1 else [s["strehl_h"]]

@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from controllers.base import Controller, registry
-from controllers.conformance import ContractError, check_controller
+from suite.conformance import ContractError, check_controller
 
 
 @pytest.mark.parametrize("name", sorted(registry()))
@@ -57,7 +57,7 @@ def test_the_documented_example_plugin_installs_and_runs(tmp_path):
                              "--store", str(tmp_path / "store"), "--json"))
     assert run["controller"] == "leaky" and run["stable"] and run["strehl_h"] > 0.7 and run["leak"] == 0.01
     check = subprocess.run([sys.executable, "-c", "from controllers.base import get_controller; "
-                            "from controllers.conformance import check_controller; "
+                            "from suite.conformance import check_controller; "
                             "check_controller(get_controller('leaky')); print('conforms')"],
                            capture_output=True, text=True, env=env)
     assert check.stdout.strip() == "conforms", check.stderr

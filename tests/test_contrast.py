@@ -56,8 +56,10 @@ def test_azimuthal_average_of_a_radial_image_is_exact():
 def _run(name, gain=None, profile="quick", frames=300):
     from scenarios import load_scenario
     from suite.runner import run
+    from suite.tuning import resolve_settings
     s = load_scenario("mag0", profile, ["protocol.contrast_every=2"])
-    return run(s, name, frames=frames, settings={} if gain is None else {"gain": gain}, progress=False)
+    settings = resolve_settings(s, name, {} if gain is None else {"gain": gain})
+    return run(s, name, frames=frames, settings=settings, progress=False)
 
 
 @pytest.mark.slow

@@ -12,7 +12,7 @@ from suite.calibration import calibrate
 from suite.errors import AobenchError
 from suite.plant import Plant
 from suite.runner import run
-from suite.tuning import tuned_value
+from suite.tuning import resolve_settings, tuned_value
 
 
 def test_pol_recovers_the_open_loop_modes_behind_a_known_dm_sequence():
@@ -68,7 +68,7 @@ def test_identification_settings_are_checked():
 
 
 def _strehl(scenario, name):
-    return run(scenario, name, progress=False).summary["strehl_h"]
+    return run(scenario, name, settings=resolve_settings(scenario, name), progress=False).summary["strehl_h"]
 
 
 def test_lqg_and_eof_beat_the_tuned_integrator_at_mag0():

@@ -2,7 +2,7 @@
 
 Each member maps the state images and the action (C_in = 9 channels, normalised: v_{t−1},
 the increments a_{t−1…t−3}, the residual voltages r_t…r_{t−3}, the action a_t; see
-``controller.state_images``) through two hidden 3×3 convolutions of 8 maps with LeakyReLU
+``controller.state_images``) through two hidden 3×3 convolutions of ``hidden`` maps with LeakyReLU
 (plus, with ``linear_skip``, one linear map straight to the mean) to the mean of the change
 r_{t+1} − r_t (``predicts_change``; else of r_{t+1}) and its log-variance. All members run
 in one grouped convolution: inputs (N, E, C_in, H, W), outputs (N, E, H, W).
@@ -28,9 +28,9 @@ def _channels_last(x: torch.Tensor) -> torch.Tensor:
 
 
 class ProbabilisticEnsemble(nn.Module):
-    def __init__(self, members: int = 3, in_channels: int = STATE_CHANNELS + 1, hidden: int = 8,
-                 kernel: int = 3, negative_slope: float = 0.01, action_input: bool = True,
-                 predicts_change: bool = True, linear_skip: bool = False):
+    def __init__(self, members: int, hidden: int, *, action_input: bool, predicts_change: bool, linear_skip: bool,
+                 in_channels: int = STATE_CHANNELS + 1, kernel: int = 3, negative_slope: float = 0.01):
+        """The settings' defaults are ``PETSSettings``'s (``ProbabilisticEnsemble(**settings.network())``)."""
         super().__init__()
         # linear_skip: one more first-layer map per member that bypasses the hidden layers and
         # adds to the mean, so a member can represent a linear predictor exactly
@@ -57,7 +57,7 @@ class ProbabilisticEnsemble(nn.Module):
         return self.shape_of(self.hidden, self.width > self.hidden, self.predicts_change)
 
     @staticmethod
-    def shape_of(hidden: int = 8, linear_skip: bool = False, predicts_change: bool = True, **_) -> tuple[int, bool, bool]:
+    def shape_of(hidden: int, linear_skip: bool, predicts_change: bool, **_) -> tuple[int, bool, bool]:
         """:attr:`shape` from the constructor's keyword arguments, before a model is built."""
         return int(hidden), bool(linear_skip), bool(predicts_change)
 
@@ -107,10 +107,10 @@ class _FirstLayerSplit(torch.autograd.Function):
     """The first layer's pre-activation (N, E·width, H, W), channels-last → the LeakyReLU of
     each member's hidden maps (N, E·hidden, H, W), channels-last, and the linear-skip map
     (N, E, H, W; None without one). The activation runs on the whole layer, because a channel
-    slice of a channels-last tensor is strided (about 15× slower on CPU). The backward builds
-    the gradient in the input's layout: autograd's own slice backward returns a contiguous
-    one, and that layout mismatch sends CPU's leaky_relu_backward down a path about 7× slower
-    (training's backward pass took 1.4× as long). The numbers are autograd's."""
+    slice of a channels-last tensor is strided and slow on CPU; the backward builds the
+    gradient in the input's layout, because autograd's slice backward would return a
+    contiguous one, which sends CPU's leaky_relu_backward down a slow path
+    (docs/PERFORMANCE.md). The numbers are autograd's."""
 
     @staticmethod
     def forward(ctx, pre1, members: int, hidden: int, slope: float):

@@ -26,55 +26,62 @@ from dataclasses import dataclass
 
 import torch
 
+from suite.errors import ConfigError
+from suite.metrics import voltage_reward
 from . import cpu_kernel
 from .grid import ActuatorGrid
 from .model import ProbabilisticEnsemble
+from .settings import PETSSettings
 
-__all__ = ["CEMSettings", "ModalSampling", "Scales", "cem", "compile_unavailable", "cpu_kernel_unavailable",
-           "frame_reward", "plan", "plan_reference"]
+__all__ = ["CEMSettings", "ModalSampling", "Scales", "cem", "cem_settings", "compile_unavailable",
+           "cpu_kernel_unavailable", "frame_reward", "plan", "plan_reference"]
 
 
 @dataclass(frozen=True)
 class CEMSettings:
-    particles: int = 2000
-    elites: int = 200
-    iterations: int = 20
-    horizon: int = 2
-    init_std: float = 1.0  # initial sampling std of the action, in units of the action scale
-    min_std: float = 1e-3
-    propagation: str = "mean"  # how r̂ is drawn from N(μ, σ²): particle, common, mean or expected (see _noise)
+    """The planner's sizes and choices; :func:`cem_settings` builds them from ``PETSSettings``
+    (the one source of their defaults)."""
+
+    particles: int
+    elites: int
+    iterations: int
+    horizon: int
+    init_std: float  # initial sampling std of the action, in units of the action scale
+    propagation: str  # how r̂ is drawn from N(μ, σ²): particle, common, mean or expected (see _noise)
     #: where each control step's CEM starts, for every action of the horizon: True the
     #: previous action a_{t−1} (the paper's), False no change (0)
-    warm_start: bool = True
-    members: int = 1
+    warm_start: bool
+    members: int
     #: True: each candidate action sequence propagates through every member (E particles) and
     #: is ranked by their mean reward (Chua et al.'s TS with one particle per member), so
     #: particles // members candidates; False: every particle is its own candidate through one
     #: member, which lets CEM pick whichever member is most optimistic.
-    averaged: bool = True
+    averaged: bool
     #: the network's layers after the first through ``torch.compile`` (inductor: the same
     #: numbers; on CPU it needs a C++ compiler and takes ~20 s per chunk shape the first time)
-    compiled: bool = False
+    compiled: bool
     #: on CPU, the reward through the compiled kernel of ``cpu_kernel.py`` (the same numbers up
     #: to float rounding; needs a C++ compiler and the settings of ``cpu_kernel_unavailable``)
-    cpu_kernel: bool = False
+    cpu_kernel: bool
+    min_std: float = 1e-3  # the sampling std's floor, in units of the action scale
 
     @property
     def candidates(self) -> int:
         return self.particles // self.members if self.averaged else self.particles
 
-    @classmethod
-    def for_ensemble(cls, particles: int, members: int, elites: int, *args, **kwargs) -> "CEMSettings":
-        """Particles rounded up to a multiple of the ensemble size (2000 → 2001 for 3 members),
-        so that every member propagates the same number; checked against ``elites``."""
-        from suite.errors import ConfigError
-        if members < 1:
-            raise ConfigError(f"controllers.pets: need members ≥ 1 ({members})")
-        cfg = cls(-(-particles // members) * members, elites, *args, members=members, **kwargs)
-        if not 0 < elites <= cfg.candidates:
-            raise ConfigError(f"controllers.pets: need 0 < elites ({elites}) ≤ candidates ({cfg.candidates}: "
-                              f"{particles} particles{' / ' + str(members) + ' members' if cfg.averaged else ''})")
-        return cfg
+
+def cem_settings(settings: PETSSettings) -> CEMSettings:
+    """The planner's settings from PETS's: particles rounded up to a multiple of the ensemble
+    size (2000 → 2001 for 3 members), so that every member propagates the same number;
+    ``elites`` checked against the candidates."""
+    s = settings
+    cfg = CEMSettings(-(-s.particles // s.members) * s.members, s.elites, s.iterations, s.horizon, s.init_std,
+                      propagation=s.propagation, warm_start=s.initial_mean == "previous", members=s.members,
+                      averaged=s.member_average, compiled=s.compile, cpu_kernel=s.cpu_kernel)
+    if not s.elites <= cfg.candidates:
+        raise ConfigError(f"controllers.pets: need 0 < elites ({s.elites}) ≤ candidates ({cfg.candidates}: "
+                          f"{s.particles} particles{' / ' + str(s.members) + ' members' if cfg.averaged else ''})")
+    return cfg
 
 
 @dataclass(frozen=True)
@@ -188,7 +195,7 @@ def frame_reward(residual: torch.Tensor, grid: ActuatorGrid, reward_map: torch.T
     (…, H, W) its expectation for r ~ N(residual, diag(variance)): the same plus
     −Σ_p variance_p · (the squared weights of pixel p)."""
     if reward_map is None:
-        reward = -(residual * grid.mask).pow(2).sum(dim=(-2, -1))
+        reward = voltage_reward(residual * grid.mask, dim=(-2, -1))
         return reward if variance is None else reward - (variance * grid.mask.pow(2)).sum(dim=(-2, -1))
     reward = -(residual.flatten(-2) @ reward_map).pow(2).sum(-1)
     return reward if variance is None else reward - variance.flatten(-2) @ reward_map.pow(2).sum(-1)
@@ -207,7 +214,7 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
     """First action a_t (B, n_act) in m of the CEM plan from the normalised state (B, 8, H, W);
     ``reward_map`` as in :func:`frame_reward`, ``sampling`` as in :class:`ModalSampling`."""
     b, e = state.shape[0], model.members
-    n = _particles_per_member(cfg, e)  # CEMSettings.for_ensemble makes it exact
+    n = _particles_per_member(cfg, e)  # cem_settings makes it exact
     hw = (grid.n_side, grid.n_side)
     ratio = scales.action / scales.command
     members = lambda x: x.unsqueeze(1).expand(-1, e, *x.shape[1:])  # (B, …) → (B, E, …)
@@ -264,7 +271,7 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
 
 def _particles_per_member(cfg, e):
     if cfg.members != e:
-        raise ValueError(f"CEMSettings for {cfg.members} members, ensemble of {e}: use CEMSettings.for_ensemble")
+        raise ValueError(f"CEMSettings for {cfg.members} members, ensemble of {e}: build them with cem_settings")
     return cfg.particles // e
 
 

@@ -10,7 +10,7 @@ and only shown.
 
 import math
 
-from ..runner import CONTRAST_BANDS
+from ..contrast import CONTRAST_BANDS
 
 __all__ = ["compare", "format_diff", "STREHL_TOLERANCE", "CONTRAST_TOLERANCE_DEX"]
 

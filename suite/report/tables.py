@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runner import CONTRAST_BANDS
+from ..contrast import CONTRAST_BANDS
 
 __all__ = ["build_tables", "write_tables", "read_table", "markdown_table", "check_claims", "bootstrap_interval",
            "integrator_episode_reward", "frames_to_pass", "frames_to_converge"]

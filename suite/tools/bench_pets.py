@@ -25,16 +25,17 @@ import time
 import numpy as np
 import torch
 
-from controllers.base import controller_settings
 from controllers.pets.controller import PETS, modal_reward_map
 from controllers.pets.grid import ActuatorGrid
 from controllers.pets.model import ProbabilisticEnsemble
-from controllers.pets.planner import CEMSettings, Scales, compile_unavailable, cpu_kernel_unavailable, plan, plan_reference
+from controllers.pets.planner import Scales, cem_settings, compile_unavailable, cpu_kernel_unavailable, plan, plan_reference
+from controllers.pets.settings import PETSSettings
 from controllers.pets.train import gaussian_nll
 from scenarios import load_scenario
 from .bench import host
-from .calibration import calibrate
-from .errors import ConfigError
+from ..calibration import calibrate
+from ..errors import ConfigError
+from ..settings import controller_settings
 
 __all__ = ["bench_planners", "bench_training", "main"]
 
@@ -44,7 +45,7 @@ SETTINGS = (("paper 2000/200/20", 2000, 200, 20), ("quick 1200/40/10", 1200, 40,
 
 
 def _model() -> ProbabilisticEnsemble:
-    return ProbabilisticEnsemble(3, linear_skip=True)
+    return ProbabilisticEnsemble(**PETSSettings().network())
 
 
 def _take_turns(steps: dict, device: torch.device, repeats: int) -> dict:
@@ -80,7 +81,7 @@ def bench_planners(planners: dict, device: str, particles: int, elites: int, ite
     side = calib.n_side
     state = torch.randn(1, 8, side, side, generator=gen, device=dev)
     prev = torch.zeros(1, calib.n_actuators, device=dev)
-    cfg = CEMSettings.for_ensemble(particles, 3, elites, iterations, 2)
+    cfg = cem_settings(PETSSettings(particles=particles, elites=elites, iterations=iterations))
     modal_map = modal_reward_map(grid, calib.tensor("kl_basis", dev, torch.float64))
 
     def step(planner, changes, modal):
@@ -102,7 +103,7 @@ def bench_training(device: str, repeats: int, batch: int, side: int = 24) -> dic
     x = torch.randn(batch, members, model.in_channels, side, side, generator=gen, device=dev)
     y = torch.randn(batch, members, side, side, generator=gen, device=dev)
     mask = torch.ones(side, side, device=dev)
-    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    opt = torch.optim.Adam(model.parameters(), lr=PETSSettings().learning_rate)
 
     def per_member():
         outputs = [model.member_forward(m, x[:, m]) for m in range(members)]
@@ -124,8 +125,8 @@ def _print_training(device: str, repeats: int):
     PETS settings."""
     sizes = {profile: controller_settings(PETS, load_scenario("mag0", profile).controllers.get("pets", {}), {})
              for profile in ("quick", "paper")}
-    batch = sizes["paper"]["batch_size"]
-    if any(s["batch_size"] != batch for s in sizes.values()):
+    batch = sizes["paper"].batch_size
+    if any(s.batch_size != batch for s in sizes.values()):
         raise ConfigError("bench-pets: the quick and paper profiles train on different batch sizes")
     print(f"\nPETS training step: batch {batch} per member, ensemble 3, 24 × 24, float32")
     times = bench_training(device, repeats, batch)
@@ -135,7 +136,7 @@ def _print_training(device: str, repeats: int):
     print("-" * len(head))
     for name, t in times.items():
         speed = f"{np.median(times['per member']) / np.median(t):7.2f}×"
-        per_training = " ".join(f"{np.median(t) * s['epochs'] * -(-s['window'] // batch):18.0f}" for s in sizes.values())
+        per_training = " ".join(f"{np.median(t) * s.epochs * -(-s.window_frames // batch):18.0f}" for s in sizes.values())
         print(f"{device:6s} {name:14s} {1e3 * np.median(t):8.1f} {1e3 * np.percentile(t, 99):8.1f} {speed:>8s} {per_training}")
 
 
@@ -153,7 +154,7 @@ def main(argv=None):
         repeats = a.repeats if dev == "cpu" else 50
         optional = {"compiled": {"compiled": True}, "cpu kernel": {"cpu_kernel": True}}
         why = {"compiled": compile_unavailable(dev),
-               "cpu kernel": cpu_kernel_unavailable(CEMSettings(cpu_kernel=True), dev, False, _model().shape)}
+               "cpu kernel": cpu_kernel_unavailable(cem_settings(PETSSettings(cpu_kernel=True)), dev, False, _model().shape)}
         for label, particles, elites, iterations in SETTINGS:
             planners = {"reference": (plan_reference, {}, False), "fast": (plan, {}, False),
                         "fast modal": (plan, {}, True)}

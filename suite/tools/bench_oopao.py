@@ -66,8 +66,8 @@ def oopao_loop(frames: int, calibrate_stroke: float = 1e-9) -> dict:
 def aobench_loop(frames: int) -> dict:
     """This plant at paper size (mag9), same gain and loop: {frames/s, setup s, residual rms nm}."""
     from scenarios import load_scenario
-    from .calibration import calibrate
-    from .plant import Plant
+    from ..calibration import calibrate
+    from ..plant import Plant
 
     t0 = time.perf_counter()
     s = load_scenario("mag9", "paper")

@@ -1,4 +1,4 @@
-"""``python -m controllers.pets.probe [--reward]``: what PETS learns from, and what it learned.
+"""``python -m suite.tools.pets_probe [--reward]``: what PETS learns from, and what it learned.
 
 Default: runs one first episode (ci, mag0, seed 0) for each exploration choice, trains the
 ensemble as PETS does, and measures the response of the predicted r̂_{t+1} to a
@@ -40,11 +40,11 @@ from scenarios import load_scenario
 from suite.calibration import calibrate
 from suite.plant import Plant
 from suite.metrics import marechal_strehl
-from suite.runner import resolve_settings
+from suite.tuning import resolve_settings
 from scenarios import parse_override
-from ..base import Observation
-from .controller import PETS
-from .model import ProbabilisticEnsemble
+from controllers.base import Observation
+from controllers.pets.controller import PETS
+from controllers.pets.model import ProbabilisticEnsemble
 
 CASES = [("integrator", 10e-9, 200), ("integrator", 50e-9, 200), ("random", 30e-9, 200)]
 
@@ -71,8 +71,7 @@ def first_episode(scenario: str, overrides: dict, frames: int | None = None) -> 
     """PETS after its first episode (ci, seed 0; ``frames``, default the protocol's episode)
     and training: (controller, plant, scenario)."""
     s = load_scenario(scenario, "ci")
-    learning = s.protocol.episodes * s.protocol.episode_frames
-    cfg = resolve_settings(PETS, s, overrides, learning)
+    cfg = resolve_settings(s, "pets", overrides)
     ctrl = PETS()
     ctrl.reset(calibrate(s), torch.Generator().manual_seed(0), cfg)
     plant = Plant(s.plant, seed=0)
@@ -144,8 +143,8 @@ def exact_delay_model(ctrl: PETS) -> ProbabilisticEnsemble:
     delay) as an ensemble: only the linear skip's a_{t−1} weight is set; the log-variance is
     the exact model's error on the logged data."""
     x, y, sc = ctrl._dataset()
-    e = int(ctrl.settings["members"])
-    model = ProbabilisticEnsemble(e, hidden=int(ctrl.settings["hidden"]), predicts_change=True, linear_skip=True)
+    e = ctrl.settings.members
+    model = ProbabilisticEnsemble(e, ctrl.settings.hidden, action_input=True, predicts_change=True, linear_skip=True)
     model = model.to(ctrl.device, ctrl.dtype)
     with torch.no_grad():
         for p in model.parameters():
@@ -263,7 +262,7 @@ def residual_split(controller: str, scenario: str = "mag0", profile: str = "ci",
 
 
 def main():
-    p = argparse.ArgumentParser(prog="python -m controllers.pets.probe")
+    p = argparse.ArgumentParser(prog="python -m suite.tools.pets_probe")
     p.add_argument("--reward", action="store_true", help="the reward vs the size of a static DM error")
     p.add_argument("--split", nargs="+", metavar="CONTROLLER", help="correctable vs other residual of stored runs")
     p.add_argument("--modes", action="store_true", help="the trained model's response along each KL mode")

@@ -11,8 +11,8 @@ import numpy as np  # noqa: E402
 
 from controllers.base import registry  # noqa: E402
 from scenarios import load_scenario  # noqa: E402
-from .metrics import strehl_per_frame  # noqa: E402
-from .store import RunSpec, RunStore  # noqa: E402
+from ..metrics import strehl_per_frame  # noqa: E402
+from ..store import RunSpec, RunStore  # noqa: E402
 
 __all__ = ["demo", "format_table"]
 

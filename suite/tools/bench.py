@@ -13,8 +13,8 @@ import numpy as np
 import torch
 
 from scenarios import load_scenario
-from .calibration import calibrate
-from .plant import Plant
+from ..calibration import calibrate
+from ..plant import Plant
 
 __all__ = ["bench_plant", "bench_controller", "main"]
 
@@ -101,6 +101,8 @@ def bench_controller(name: str, profile: str, device: str, identification: int =
                      frames: int = 200, budget: int = 8000, window: int = 4000) -> dict:
     """act() latency (s) per step after the switch on a live plant, plus the one-off costs:
     identification on ``budget`` frames of telemetry (lqg) or a refit on ``window`` frames (eof)."""
+    import dataclasses
+
     from controllers.base import Observation, get_controller
     from controllers.eof import fit_predictor
 
@@ -108,9 +110,9 @@ def bench_controller(name: str, profile: str, device: str, identification: int =
     dev = torch.device(device)
     calib = calibrate(s)
     cls = get_controller(name)
-    settings = {**cls.defaults, "gain": 0.5}
+    settings = dataclasses.replace(cls.Settings(), gain=0.5)
     if cls.budget_setting:
-        settings.update(integrator_gain=0.5, identification_frames=identification)
+        settings = dataclasses.replace(settings, integrator_gain=0.5, identification_frames=identification)
     ctrl = cls()
     ctrl.reset(calib, torch.Generator(device=dev).manual_seed(0), settings, device=dev)
     plant = Plant(s.plant, seed=0, device=dev)
@@ -134,7 +136,7 @@ def bench_controller(name: str, profile: str, device: str, identification: int =
         ctrl.identify(telemetry.to(dev))
         out["one_off"] = ("identification", time.perf_counter() - t0)
     elif name == "eof":
-        fit_predictor(telemetry[:, -window:].to(dev), settings["history"], calib.delay_frames, settings["reg_grid"])
+        fit_predictor(telemetry[:, -window:].to(dev), settings.history_frames, calib.delay_frames, settings.reg_grid)
         out["one_off"] = ("refit", time.perf_counter() - t0)
     return out
 

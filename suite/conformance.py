@@ -3,12 +3,14 @@
 Each ``check_*`` raises :class:`ContractError` with a fix-it message.
 """
 
+import dataclasses
 import json
 
 import torch
 
-from suite.plant import Plant
-from .base import Controller, Observation, Transition, controller_settings
+from controllers.base import Controller, Observation, Settings, Transition
+from .plant import Plant
+from .settings import controller_settings
 
 __all__ = ["ContractError", "check_controller"]
 
@@ -27,8 +29,14 @@ def check_class(cls):
         raise ContractError(f"{cls.__name__}: set a class attribute name = '...'")
     if cls.zero_delay and not cls.privileged:
         raise ContractError(f"{cls.__name__}: zero_delay is only allowed with privileged = True")
-    if cls.tunable and cls.tunable not in cls.defaults:
-        raise ContractError(f"{cls.__name__}: tunable {cls.tunable!r} must be a key of defaults")
+    if not (isinstance(cls.Settings, type) and issubclass(cls.Settings, Settings) and dataclasses.is_dataclass(cls.Settings)
+            and cls.Settings.__dataclass_params__.frozen):
+        raise ContractError(f"{cls.__name__}: Settings must be a frozen dataclass subclassing controllers.base.Settings")
+    names = {f.name for f in dataclasses.fields(cls.Settings)}
+    for role, key in ([("tunable", cls.tunable)] if cls.tunable else []) + [("borrowed", k) for k in cls.borrowed] + \
+            ([("budget_setting", cls.budget_setting)] if cls.budget_setting else []):
+        if key not in names:
+            raise ContractError(f"{cls.__name__}: {role} {key!r} must be a field of its Settings")
 
 
 def check_act(cls, scenario, calibration, settings, batch=2, frames=3):
@@ -66,15 +74,14 @@ def check_act(cls, scenario, calibration, settings, batch=2, frames=3):
 def check_controller(cls, scenario=None, calibration=None):
     """Run every check on ``cls`` (a ci-profile plant by default)."""
     from scenarios import load_scenario
-    from suite.calibration import calibrate
+    from .calibration import calibrate
     check_class(cls)
     scenario = scenario or load_scenario("mag0", "ci")
     calibration = calibration or calibrate(scenario)
-    settings = controller_settings(cls, {}, {})
-    for key in [cls.tunable, *cls.borrowed] if cls.tunable else list(cls.borrowed):
-        settings[key] = 0.3
+    values = {key: 0.3 for key in ([cls.tunable] if cls.tunable else []) + list(cls.borrowed)}
     frames = 3
     if cls.budget_setting:  # learn briefly, then run past the end of the budget
-        settings[cls.budget_setting] = BUDGET_FRAMES
+        values[cls.budget_setting] = BUDGET_FRAMES
         frames += BUDGET_FRAMES
+    settings = controller_settings(cls, {}, values)
     check_act(cls, scenario, calibration, settings, frames=frames)

@@ -7,7 +7,7 @@ pixels per subaperture and prints both Strehls and their difference (target < 0.
 import argparse
 
 from scenarios import load_scenario
-from .runner import run
+from ..runner import run
 
 __all__ = ["main"]
 

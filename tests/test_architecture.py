@@ -1,0 +1,125 @@
+"""The rooms' one-way arrows (docs/ARCHITECTURE.md), read from the sources with ``ast``:
+controllers never import the plant, the loop, the store or telemetry; no import cycle among
+``suite`` modules; the core never imports the tools; ``code_version`` hashes every module a
+run imports, and no tool."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+from suite.version import ROOT, RUN_SOURCES, _files
+
+PACKAGES = ("suite", "controllers", "scenarios")
+FORBIDDEN_FOR_CONTROLLERS = ("suite.plant", "suite.runner", "suite.store", "suite.telemetry", "suite.tuning",
+                             "suite.sweep", "suite.report", "suite.tools", "suite.cli", "suite.gym_env")
+
+
+def _module(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imports(path: Path, modules: set[str]) -> set[str]:
+    """The project modules ``path`` imports, at any depth of its code (function-level too)."""
+    name = _module(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(up + ([base] if base else []))
+            found |= {base} | {f"{base}.{a.name}" for a in node.names}
+    return {m for m in found if m in modules and m != name}
+
+
+def _graph() -> dict[str, set[str]]:
+    files = {_module(p): p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")}
+    return {m: _imports(p, set(files)) for m, p in files.items()}
+
+
+GRAPH = _graph()
+
+
+def test_no_controller_imports_the_plant_the_loop_the_store_or_telemetry():
+    bad = [f"{m} -> {d}" for m, deps in GRAPH.items() if m.startswith("controllers")
+           for d in deps if d.startswith(FORBIDDEN_FOR_CONTROLLERS)]
+    assert not bad, "controllers see slopes, commands and calibration only:\n" + "\n".join(bad)
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan's algorithm)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_cycle_among_suite_modules():
+    suite = {m: {d for d in deps if d.startswith("suite")} for m, deps in GRAPH.items() if m.startswith("suite")}
+    assert not _cycles(suite)
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_the_core_never_imports_the_tools():
+    bad = [f"{m} -> {d}" for m, deps in GRAPH.items() if not m.startswith("suite.tools")
+           for d in deps if d.startswith("suite.tools") and m != "suite.cli"]
+    assert not bad, bad
+
+
+def _closure(start: list[str]) -> set[str]:
+    seen, todo = set(), list(start)
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo += GRAPH[m]
+    return seen
+
+
+def _hashed_modules() -> set[str]:
+    return {_module(p) for p in _files() if p.suffix == ".py"}
+
+
+def test_code_version_hashes_every_module_a_run_or_a_tuning_imports():
+    needed = _closure(["suite.runner", "suite.tuning"] + [m for m in GRAPH if m.startswith("controllers")])
+    needed -= {"suite.errors", "suite.version"}  # messages and the hash itself: no numbers
+    missing = sorted(needed - _hashed_modules())
+    assert not missing, f"add to suite.version.RUN_SOURCES: {missing}"
+
+
+@pytest.mark.parametrize("room", ["suite.tools", "suite.store", "suite.sweep", "suite.cli", "suite.report",
+                                  "suite.conformance", "suite.gym_env", "suite.telemetry"])
+def test_code_version_leaves_out_the_tools_and_the_rooms_that_only_read_runs(room):
+    assert not {m for m in _hashed_modules() if m == room or m.startswith(room + ".")}
+    assert all((ROOT / rel).exists() for rel in RUN_SOURCES)

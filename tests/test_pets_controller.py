@@ -1,0 +1,70 @@
+"""The PETS controller: its state images, the rewards it plans on, retraining afresh or on,
+clear errors for unknown choices."""
+
+import pytest
+import torch
+
+from _pets import GRID, SIDE, reset_pets
+from controllers.pets.controller import modal_reward_map, state_images
+from controllers.pets.grid import ActuatorGrid
+from controllers.pets.planner import Scales, frame_reward
+from scenarios import load_scenario
+from suite.calibration import calibrate
+
+
+def test_state_images_hold_the_last_command_and_its_increments():
+    """Channels: v_{t−1}/s_c, (v_{t−i} − v_{t−i−1})/s_a for i = 1…3, r_t…r_{t−3}/s_r; the four
+    commands are recovered from them, so the state is the paper's, in another basis."""
+    g = torch.Generator().manual_seed(0)
+    v, r = torch.randn(4, 4, SIDE * SIDE, generator=g), torch.randn(4, 4, SIDE * SIDE, generator=g)
+    sc = Scales(command=2.0, residual=3.0, action=0.5)
+    x = state_images(GRID, v, r, sc).flatten(-2)
+    recovered = [x[:, 0] * sc.command]
+    for i in range(1, 4):
+        recovered.append(recovered[-1] - x[:, i] * sc.action)
+    torch.testing.assert_close(torch.stack(recovered, 1), v, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(x[:, 4:] * sc.residual, r, atol=1e-5, rtol=1e-5)
+
+
+def test_the_modal_reward_is_minus_the_squared_kl_coefficients_and_the_voltage_reward_favours_high_modes():
+    """ci calibration: for r = B·m the modal reward is −‖m‖² (each KL mode 1 m of pupil rms),
+    whatever the mode; the paper's voltage reward −‖B·m‖² weighs the last mode over 1000×
+    more than tip-tilt for the same OPD (the reason PETS's reward and Strehl disagree)."""
+    cal = calibrate(load_scenario("mag0", "ci"))
+    grid = ActuatorGrid(cal.actuator_index, cal.n_side)
+    modes = torch.randn(4, cal.n_modes, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    images = grid.to_image((modes @ cal.tensor("kl_basis", dtype=torch.float64).T).float())
+    reward_map = modal_reward_map(grid, cal.tensor("kl_basis", dtype=torch.float64))
+    torch.testing.assert_close(frame_reward(images, grid, reward_map), -modes.pow(2).sum(1).float(),
+                               rtol=1e-4, atol=1e-4)
+    unit = grid.to_image(cal.tensor("kl_basis").T)  # (n_modes, H, W): 1 m rms each
+    voltage = -frame_reward(unit, grid)
+    assert float(voltage[-1] / voltage[0]) > 1000
+
+
+@pytest.mark.parametrize("reinitialise", [True, False])
+def test_retraining_starts_afresh_or_goes_on_from_the_last_model(reinitialise):
+    """``reinitialise`` (the paper's): a new model and new normalisation each episode; false:
+    the last model trained on, in the units it learned in."""
+    from controllers.base import Observation
+    ctrl = reset_pets({"reinitialise": reinitialise, "epochs": 1, "particles": 30, "elites": 3, "iterations": 1})
+    slopes = torch.Generator().manual_seed(1)
+    models = []
+    for episode in range(2):
+        for t in range(80):
+            ctrl.act(Observation(t, torch.randn(1, ctrl.C.shape[1], generator=slopes) * (1 + episode)))
+        ctrl.end_episode(episode)
+        models.append((ctrl.model, ctrl.scales, ctrl.model.conv1.weight.detach().clone()))
+    (first, first_scales, first_weight), (second, second_scales, second_weight) = models
+    assert (second is first) == (not reinitialise)
+    assert (second_scales == first_scales) == (not reinitialise)  # the slopes doubled: new data, new scales
+    assert not torch.equal(second_weight, first_weight)
+
+
+def test_an_unknown_choice_setting_is_a_clear_error():
+    from suite.errors import ConfigError
+    for key, value, valid in (("first_episode", "lqg", "integrator, random"), ("reward", "strehl", "voltage, modal"),
+                              ("sampling", "kl", "voltage, modal"), ("initial_mean", "last", "previous, zero"),
+                              ("propagation", "Mean", "mean, expected, common, particle")):
+        with pytest.raises(ConfigError, match=f"controllers.pets.{key}: '{value}'; valid choices: {valid}"):
+            reset_pets({key: value})

@@ -1,0 +1,70 @@
+"""PETS's compiled CPU kernel: the torch path's rewards and plan, and clear errors where it
+cannot run."""
+
+import dataclasses
+import functools
+import re
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from _pets import ensemble, planner_settings, reset_pets
+from controllers.pets import cpu_kernel, planner
+from controllers.pets.grid import ActuatorGrid
+from controllers.pets.planner import Scales, plan
+
+
+KERNEL_UNAVAILABLE = planner.cpu_kernel_unavailable(planner_settings(cpu_kernel=True), "cpu", False, (8, True, True))
+
+
+@pytest.mark.skipif(KERNEL_UNAVAILABLE is not None, reason=str(KERNEL_UNAVAILABLE))
+@pytest.mark.parametrize("horizon, hidden, linear_skip, predicts_change", [(2, 8, True, True), (1, 5, False, False)])
+def test_the_cpu_kernel_gives_the_torch_paths_rewards_and_plan(monkeypatch, horizon, hidden, linear_skip,
+                                                               predicts_change):
+    """A 7 × 7 grid without its corners (pixels off the actuators; rows that are no multiple of
+    the kernel's pixel tiles), two loops of 50 candidates (no multiple of its blocks of 16)."""
+    side = 7
+    index = np.array([i for i in range(side * side) if i not in (0, side - 1, side * (side - 1), side * side - 1)])
+    grid = ActuatorGrid(index, side)
+    torch.manual_seed(0)
+    model = ensemble(members=3, hidden=hidden, linear_skip=linear_skip, predict_change=predicts_change)
+    state = torch.randn(2, 8, side, side)
+    prev = torch.randn(2, len(index)) * 0.1
+    cfg = planner_settings(particles=150, members=3, elites=15, iterations=3, horizon=horizon)
+    kernel_cfg = dataclasses.replace(cfg, cpu_kernel=True)
+    args = (model, grid, torch.eye(len(index)), state, prev, Scales(1.0, 2.0, 0.5))
+    reward_fns = []
+    monkeypatch.setattr(planner, "_plan_first_action", lambda reward_fn, *_: reward_fns.append(reward_fn))
+    with torch.inference_mode():
+        for c in (cfg, kernel_cfg):
+            plan(*args, c, torch.Generator().manual_seed(3))
+        actions = torch.randn(2, 50, horizon, len(index))
+        torch_reward, kernel_reward = (fn(actions) for fn in reward_fns)
+    torch.testing.assert_close(kernel_reward, torch_reward, atol=1e-5, rtol=1e-5)
+    monkeypatch.undo()
+    with torch.inference_mode():
+        fast, kernel = (plan(*args, c, torch.Generator().manual_seed(3)) for c in (cfg, kernel_cfg))
+    torch.testing.assert_close(kernel, fast, atol=1e-5, rtol=1e-4)
+    assert (kernel - prev).abs().max() > 1e-3  # the plan moved
+
+
+@pytest.mark.parametrize("key, message", [("compile", "torch.compile on CPU needs a C.. compiler"),
+                                          ("cpu_kernel", "the PETS CPU kernel needs a C.. compiler")])
+def test_compile_or_the_cpu_kernel_without_a_cpu_compiler_is_a_clear_error(monkeypatch, key, message):
+    from suite.errors import ConfigError
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    monkeypatch.setattr(cpu_kernel, "library", functools.cache(cpu_kernel.library.__wrapped__))  # none built yet
+    with pytest.raises(ConfigError, match=f"controllers.pets.{key}: {message}"):
+        reset_pets({key: True})
+
+
+def test_the_cpu_kernel_for_settings_it_does_not_cover_is_a_clear_error():
+    from suite.errors import ConfigError
+    for changes, why in (({"propagation": "particle"}, "needs propagation = mean (particle)"),
+                         ({"reward": "modal"}, "needs reward = voltage"),
+                         ({"horizon": 3}, "plans (1, 2) steps ahead (horizon 3)"),
+                         ({"member_average": False, "compile": True}, "needs member_average = true; replaces")):
+        with pytest.raises(ConfigError, match=re.escape(f"controllers.pets.cpu_kernel: the CPU kernel {why}")):
+            reset_pets({"cpu_kernel": True, **changes})

@@ -1,0 +1,74 @@
+"""PETS's dynamics model and its training: the ensemble learns a linear Gaussian transition,
+bootstrap members differ, batched = per member (outputs and gradients), the first layer's
+channel partition, a model without the action input."""
+
+import pytest
+import torch
+
+from _pets import GRID, SIDE, ensemble, heldout_nll, linear_gaussian
+from controllers.pets.train import gaussian_nll, train_ensemble
+
+
+def test_ensemble_learns_a_linear_gaussian_transition():
+    noise = 0.3
+    x, y = linear_gaussian(2000, noise, 0)
+    xt, yt = linear_gaussian(500, noise, 1)
+    torch.manual_seed(0)
+    model = ensemble(members=3, linear_skip=False)
+    before, _, _ = heldout_nll(model, xt, yt)
+    train_ensemble(model, x, y, GRID.mask, epochs=60, batch_size=64, lr=3e-3, generator=torch.Generator().manual_seed(0))
+    after, mean, logvar = heldout_nll(model, xt, yt)
+    assert after < before - 1.0
+    predicted_std = float(torch.exp(0.5 * logvar).mean())
+    assert abs(predicted_std - noise) / noise < 0.2
+    assert float(((mean - yt.unsqueeze(1)) ** 2).mean().sqrt()) < 1.2 * noise
+
+
+@pytest.mark.parametrize("linear_skip", [False, True])
+def test_bootstrap_members_differ_and_batched_equals_per_member(linear_skip):
+    x, y = linear_gaussian(300, 0.3, 2)
+    torch.manual_seed(1)
+    model = ensemble(members=3, linear_skip=linear_skip)
+    train_ensemble(model, x, y, GRID.mask, epochs=5, batch_size=64, lr=3e-3, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        mean, logvar = model(x[:50].unsqueeze(1).expand(-1, 3, -1, -1, -1))
+        for m in range(3):
+            ref_mean, ref_logvar = model.member_forward(m, x[:50])
+            torch.testing.assert_close(mean[:, m], ref_mean, atol=1e-5, rtol=1e-5)
+            torch.testing.assert_close(logvar[:, m], ref_logvar, atol=1e-5, rtol=1e-5)
+    assert (mean[:, 0] - mean[:, 1]).abs().mean() > 1e-3  # different resamples, different members
+
+
+@pytest.mark.parametrize("linear_skip", [False, True])
+def test_batched_gradients_equal_the_per_member_gradients(linear_skip):
+    """The batched head's hand-written backward (model._FirstLayerSplit) against autograd
+    through the plain per-member ops."""
+    x, y = linear_gaussian(40, 0.3, 3)
+    model = ensemble(members=3, linear_skip=linear_skip)
+    with torch.no_grad():
+        model.conv1.weight.mul_(3.0)  # both signs of the first pre-activation, skip map included
+    x = x.unsqueeze(1).expand(-1, 3, -1, -1, -1)
+    mean, logvar = model(x)
+    batched = torch.autograd.grad(gaussian_nll(mean, logvar, y.unsqueeze(1), GRID.mask), list(model.parameters()))
+    per_member = [model.member_forward(m, x[:, m]) for m in range(3)]
+    mean, logvar = (torch.stack(t, 1) for t in zip(*per_member))
+    reference = torch.autograd.grad(gaussian_nll(mean, logvar, y.unsqueeze(1), GRID.mask), list(model.parameters()))
+    for (name, _), got, want in zip(model.named_parameters(), batched, reference):
+        torch.testing.assert_close(got, want, atol=1e-6, rtol=1e-4, msg=name)
+    assert all(float(g.abs().sum()) > 0 for g in batched)
+
+
+def test_first_layer_partition_sums_to_the_full_layer():
+    model = ensemble(members=3, linear_skip=False)
+    x = torch.randn(4, 3, 9, SIDE, SIDE)
+    full = model.conv1(x.reshape(4, 27, SIDE, SIDE))
+    parts = model.first_partial(x[:, :, :5], range(5), bias=True) + model.first_partial(x[:, :, 5:], range(5, 9))
+    torch.testing.assert_close(parts, full, atol=1e-5, rtol=1e-5)
+
+
+def test_a_model_without_the_action_input_keeps_its_weights_at_zero():
+    x, y = linear_gaussian(200, 0.3, 4)
+    model = ensemble(members=3, action_input=False, linear_skip=False)
+    train_ensemble(model, x, y, GRID.mask, epochs=2, batch_size=64, lr=3e-3, generator=torch.Generator().manual_seed(0))
+    assert float(model.conv1.weight[:, -1].abs().max()) == 0.0
+    assert float(model.conv1.weight[:, :-1].abs().max()) > 0.0
