@@ -7,6 +7,7 @@ A key path may name one element of a list by its index, from 0:
 """
 
 from pathlib import Path
+import re
 import tomllib
 
 from suite.config import Scenario, from_dict, to_dict
@@ -34,6 +35,23 @@ def _read(path: Path) -> dict:
             return tomllib.load(f)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path.name}: not valid TOML ({e})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path.name}: not valid TOML (not UTF-8 text)") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read it ({e.strerror})") from None
+
+
+#: keys a scenario file or ``--set`` may not give: the name and profile are the file's and
+#: the ``--profile``'s (a run stored under another name would be mislabelled)
+_IDENTITY = ("name", "profile")
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+def _no_identity(data: dict, where: str) -> None:
+    for k in _IDENTITY:
+        if k in data:
+            raise ConfigError(f"{where}: '{k}' cannot be set; a scenario's name is its file's and its profile "
+                              "is --profile")
 
 
 def _merge(base: dict, top: dict, key: str = "") -> dict:
@@ -95,11 +113,18 @@ def load_scenario(name: str = DEFAULT_SCENARIO, profile: str = DEFAULT_PROFILE,
         if name not in list_scenarios():
             raise UnknownNameError("scenario", name, list_scenarios())
         path = HERE / f"{name}.toml"
-    data = _merge(_merge(_defaults(), _read(HERE / "profiles" / f"{profile}.toml")), _read(Path(path)))
+    if not _NAME.match(name):
+        raise ConfigError(f"scenario name {name!r}: use letters, digits, '.', '_' and '-' only")
+    profile_data, own = _read(HERE / "profiles" / f"{profile}.toml"), _read(Path(path))
+    _no_identity(profile_data, f"profiles/{profile}.toml")
+    _no_identity(own, Path(path).name)
+    data = _merge(_merge(_defaults(), profile_data), own)
     data.pop("description", None)
-    description = _read(Path(path)).get("description", "")
+    description = own.get("description", "")
     for o in overrides:
-        data = _merge(data, parse_override(o) if isinstance(o, str) else o)
+        top = parse_override(o) if isinstance(o, str) else o
+        _no_identity(top, f"--set {o}" if isinstance(o, str) else "overrides")
+        data = _merge(data, top)
     scenario = from_dict(Scenario, {"name": name, "profile": profile, "description": description, **data})
     scenario.check()
     return scenario

@@ -2,6 +2,8 @@
 
 import argparse
 import json
+import math
+import os
 import sys
 
 from suite.errors import AobenchError
@@ -9,9 +11,21 @@ from suite.errors import AobenchError
 __all__ = ["main"]
 
 
+def _finite(obj):
+    """``obj`` with every non-finite number as None: JSON has no NaN or Infinity (a diverged
+    run's number is null, and its ``stable`` false)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
 def _print(obj, as_json: bool, table=None):
     if as_json:
-        print(json.dumps(obj, indent=1))
+        print(json.dumps(_finite(obj), indent=1, allow_nan=False))
     else:
         print(table(obj) if table else "\n".join(f"{k:24s} {v}" for k, v in obj.items()))
 
@@ -20,7 +34,11 @@ def cmd_scenarios(a):
     from scenarios import list_scenarios, load_scenario
     rows = []
     for name in list_scenarios():
-        s = load_scenario(name, a.profile)
+        try:
+            s = load_scenario(name, a.profile)
+        except AobenchError as e:  # a broken file breaks only itself
+            print(f"aobench: warning: scenario {name!r} is skipped: {e}", file=sys.stderr)
+            continue
         p = s.plant
         rows.append({"name": name, "profile": a.profile, "magnitude": p.wfs.magnitude,
                      "misregistration": p.misregistration.shift, "n_subapertures": p.telescope.n_subapertures,
@@ -54,23 +72,30 @@ def cmd_run(a):
     seed = a.seed if a.seed is not None else load_scenario(a.scenario, a.profile, list(overrides)).protocol.seed
     spec = RunSpec(a.scenario, a.controller, a.profile, seed=seed,
                    overrides=overrides, settings=settings, frames=a.frames, device=a.device,
-                   telemetry_every=a.telemetry_every)
+                   telemetry_every=a.telemetry_every, threads=a.threads)
     if a.no_store:
-        from suite.runner import run
+        from suite.runner import check_length, run
+        from suite.threads import fixed_threads
         from suite.tuning import resolve_settings
+        spec.config()  # checks the spec's fields
         scenario = spec.load()
-        _print(run(scenario, a.controller, seed=a.seed, frames=a.frames, device=a.device, progress=not a.json,
-                   settings=resolve_settings(scenario, a.controller, settings, a.device)).summary, a.json)
+        check_length(scenario, a.controller, a.frames)  # before calibration and tuning
+        with fixed_threads(a.threads):
+            settings = resolve_settings(scenario, a.controller, settings, a.device)
+            _print(run(scenario, a.controller, seed=a.seed, frames=a.frames, device=a.device, progress=not a.json,
+                       settings=settings).summary, a.json)
         return
-    store = RunStore(a.store)
-    reused = store.has(spec) and not a.force
-    stored = store.get(spec, force=a.force, progress=not a.json)
-    _print({**stored.summary, "reused": reused, "run_folder": str(stored.path)}, a.json)
+    stored = RunStore(a.store).get(spec, force=a.force, progress=not a.json)
+    _print({**stored.summary, "reused": stored.reused, "run_folder": str(stored.path)}, a.json)
 
 
 def cmd_runs(a):
     from suite.store import RunStore
-    rows = RunStore(a.store).query(a.scenario_filter, a.controller_filter, a.profile_filter)
+    store = RunStore(a.store)
+    rows = store.query(a.scenario_filter, a.controller_filter, a.profile_filter)
+    if damaged := store.damaged():
+        print(f"aobench: warning: {len(damaged)} folder(s) in {store.root} are not complete runs and are skipped: "
+              + "; ".join(f"{name} ({why})" for name, why in sorted(damaged.items())), file=sys.stderr)
     _print(rows, a.json, lambda rs: "\n".join(
         [f"{'key':16s} {'scenario':10s} {'profile':7s} {'controller':12s} {'seed':>4s} {'Strehl':>7s} "
          f"{'rms nm':>7s} {'stable':>6s} {'p50 ms':>7s}"]
@@ -82,9 +107,9 @@ def cmd_runs(a):
 def cmd_sweep(a):
     from suite.sweep import expand, parse_seeds, sweep
     overrides, settings = _split_set(a.set)
-    specs = expand(_names(a.scenarios), _names(a.controllers), parse_seeds(a.seeds), a.profile,
-                   overrides=overrides, settings=settings, frames=a.frames, device=a.device,
-                   telemetry_every=a.telemetry_every)
+    specs = expand(_names(a.scenarios, "--scenarios"), _names(a.controllers, "--controllers"), parse_seeds(a.seeds),
+                   a.profile, overrides=overrides, settings=settings, frames=a.frames, device=a.device,
+                   telemetry_every=a.telemetry_every, threads=a.threads)
     rep = sweep(specs, a.store, jobs=a.jobs, backend=a.backend, address=a.address, force=a.force,
                 progress=not a.json)
     out = {"runs": len(specs), "computed": len(rep.done), "reused": len(rep.reused), "failed": rep.failed}
@@ -93,8 +118,12 @@ def cmd_sweep(a):
         raise AobenchError(f"{len(rep.failed)} of {len(specs)} runs failed (listed above)")
 
 
-def _names(items):
-    return [n for item in items for n in item.split(",") if n]
+def _names(items, option=None):
+    """Names given space or comma separated; ``option`` names the flag if none is given."""
+    names = [n for item in items for n in item.split(",") if n.strip()]
+    if option and not names:
+        raise AobenchError(f"{option}: no names given")
+    return names
 
 
 def cmd_report(a):
@@ -193,6 +222,8 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--store", default=None, help="run store folder (default $AOBENCH_STORE or results/store)")
             sp.add_argument("--telemetry-every", type=int, default=1, metavar="N",
                             help="MCAP arrays every N-th frame (0: no telemetry; default 1)")
+            sp.add_argument("--threads", type=int, default=1, metavar="N",
+                            help="torch threads of the run, part of its key (default 1)")
         else:
             sp.add_argument("--force", action="store_true", help="re-tune, ignore the cache")
         sp.set_defaults(func=func)
@@ -219,6 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--force", action="store_true", help="recompute stored runs")
     sp.add_argument("--store", default=None, help="run store folder (default $AOBENCH_STORE or results/store)")
     sp.add_argument("--telemetry-every", type=int, default=1, metavar="N")
+    sp.add_argument("--threads", type=int, default=1, metavar="N", help="torch threads of each run (default 1)")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=cmd_sweep)
 
@@ -267,6 +299,9 @@ def main(argv=None) -> int:
         print("aobench: interrupted" + (f"; the run's telemetry so far: aobench telemetry {kept}" if kept else ""),
               file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `aobench … | head`: the reader left; say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     return rc or 0
 
 

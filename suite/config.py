@@ -141,6 +141,9 @@ class CalibrationConfig:
         require(self.push_m > 0, f"{key}.push_m", f"must be > 0, got {self.push_m}")
 
 
+SEED_LIMIT = 2 ** 63  # seeds are in [0, 2^63)
+
+
 @dataclass(frozen=True)
 class ProtocolConfig:
     frames: int = 8000  # evaluation frames
@@ -156,6 +159,7 @@ class ProtocolConfig:
 
     def check(self, key):
         require(self.frames > 0, f"{key}.frames", f"must be > 0, got {self.frames}")
+        require(0 <= self.seed < SEED_LIMIT, f"{key}.seed", f"must be in [0, 2^63), got {self.seed}")
         require(self.transient_frames >= 0, f"{key}.transient_frames", "must be ≥ 0")
         require(self.episode_frames > 0, f"{key}.episode_frames", "must be > 0")
         require(self.episodes >= 0, f"{key}.episodes", "must be ≥ 0")

@@ -87,7 +87,7 @@ class Plant:
         self.dm = build_dm(cfg, self.pupil, misregistration_shift(cfg), self.device, dtype)
         self.n_actuators = int(self.dm.index.numel())
         self._noise = torch.Generator(device=self.device)
-        self._noise.manual_seed(int(seed) * 7919 + 17)
+        self._noise.manual_seed((int(seed) * 7919 + 17) % 2 ** 64)  # any seed in [0, 2^63)
         w = cfg.wfs
         self.wfs = ShackHartmann(self.pupil, w.wavelength_m, w.pixels, photons_per_lenslet(w.magnitude),
                                  w.read_noise_e, w.threshold_sigma * w.read_noise_e, w.photon_noise,

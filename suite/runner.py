@@ -1,6 +1,7 @@
 """The one loop that couples a controller to the plant."""
 
 from dataclasses import dataclass, field
+import os
 import time
 
 import numpy as np
@@ -10,13 +11,13 @@ from tqdm.auto import tqdm
 from controllers.base import Observation, Transition, get_controller
 from .calibration import calibrate
 from .contrast import CONTRAST_BANDS, ContrastAccumulator, CoronagraphImager, band_mean
-from .config import Scenario, to_dict
+from .config import SEED_LIMIT, Scenario, to_dict
 from .errors import AobenchError
 from .metrics import find_instability, latency_summary, marechal_strehl, strehl_per_frame, voltage_reward
 from .plant import Plant
 from .settings import controller_settings, resolve
 
-__all__ = ["RunResult", "run", "resolve_device"]
+__all__ = ["RunResult", "check_length", "run", "resolve_device"]
 
 
 def resolve_device(device: str) -> torch.device:
@@ -39,6 +40,24 @@ class RunResult:
     commands: np.ndarray | None = None  # (T, B, n_record) of recorded actuators
     reward: np.ndarray | None = None  # (B, T) −‖C·w_t‖² in m²
     contrast: np.ndarray | None = None  # (B, M, M) raw contrast map, 2 px per λ/D (suite/contrast.py)
+
+
+def check_length(scenario: Scenario, controller: str, frames: int | None = None, batch: int = 1) -> int:
+    """The run's total frames (learning + transient + evaluation), checked before anything is
+    computed: ``frames`` > 0 and the per-frame arrays (4 float64 columns a loop) within this
+    machine's memory."""
+    proto = scenario.protocol
+    frames = proto.frames if frames is None else int(frames)
+    if frames <= 0:
+        raise AobenchError(f"--frames must be > 0, got {frames}")
+    learn = proto.episodes * proto.episode_frames if get_controller(controller).learns else 0
+    total = learn + proto.transient_frames + frames
+    need = total * (4 * batch + 1) * 8
+    have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > have:
+        raise AobenchError(f"--frames {frames}: a run of {total} frames needs {need / 2 ** 30:.1f} GiB for its "
+                           f"per-frame arrays, more than this machine's {have / 2 ** 30:.1f} GiB")
+    return total
 
 
 def _sync(device):
@@ -65,9 +84,10 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     dev = resolve_device(device)
     proto = scenario.protocol
     seed = proto.seed if seed is None else int(seed)
+    if not 0 <= seed < SEED_LIMIT:
+        raise AobenchError(f"--seed {seed}: must be in [0, 2^63)")
+    check_length(scenario, controller, frames, batch)
     frames = proto.frames if frames is None else int(frames)
-    if frames <= 0:
-        raise AobenchError(f"--frames must be > 0, got {frames}")
     cls = get_controller(controller)
     learn = proto.episodes * proto.episode_frames if cls.learns else 0
     if not isinstance(settings, cls.Settings):
@@ -77,7 +97,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     plant = Plant(scenario.plant, batch=batch, seed=seed, device=dev, shared_turbulence=shared_turbulence)
     ctrl = cls()
     rng = torch.Generator(device=dev)
-    rng.manual_seed(seed + 1_000_003)
+    rng.manual_seed((seed + 1_000_003) % 2 ** 64)
     ctrl.reset(calib, rng, cfg, device=dev, dtype=plant.dtype, batch=batch)
 
     start_eval = learn + proto.transient_frames
@@ -86,6 +106,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     ol = np.empty((batch, total))
     lat = np.empty(total)
     reward = np.empty((batch, total))  # −‖C·w_t‖² (m²): the paper's reward, for every controller
+    dropped = torch.zeros(batch, dtype=torch.int64, device=dev)  # lenslet-frames below the WFS's flux floor
     recon = calib.tensor("reconstructor", dev, plant.dtype)
     rec = np.empty((total, batch, len(record_actuators))) if len(record_actuators) else None
     contrast = None
@@ -101,6 +122,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         if telemetry is not None and t in phases:
             telemetry.event(t, "phase", phases[t])
         w = plant.measure()
+        dropped += plant.wfs.dropped
         reward[:, t] = voltage_reward(w @ recon.T).cpu().numpy()
         if prev is not None:
             ctrl.observe(Transition(t - 1, prev[0], prev[1], w))
@@ -163,6 +185,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         "settings": to_dict(cfg),
         **ctrl.info(),
         "n_actuators": calib.n_actuators, "n_modes": calib.n_modes,
+        "wfs_dropped_fraction": one([round(float(d) / (total * plant.wfs.n_valid), 6) for d in dropped.cpu()]),
     }
     cmap = None
     if contrast is not None:

@@ -21,14 +21,18 @@ re-synchronised with the folders on open.
 """
 
 from dataclasses import asdict, dataclass, field
+import contextlib
+import fcntl
 import functools
 import hashlib
 import json
 import os
 from pathlib import Path
+import re
 import shutil
 import socket
 import sqlite3
+import sys
 import time
 
 import numpy as np
@@ -47,12 +51,26 @@ def default_store_root() -> Path:
     return Path(os.environ.get("AOBENCH_STORE", "results/store"))
 
 
+def _check_root(root: Path) -> None:
+    """Create the store folder, or say in one line why it cannot serve as one."""
+    if root.exists() and not root.is_dir():
+        raise AobenchError(f"--store {root}: is a file, not a folder")
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise AobenchError(f"--store {root}: cannot create the folder ({e.strerror})") from None
+    if not os.access(root, os.W_OK | os.X_OK):
+        raise AobenchError(f"--store {root}: not writable (the store writes its index and locks there)")
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """One run: scenario (+ ``--set`` overrides), controller (+ setting overrides), seed.
 
     ``frames`` overrides the evaluation length; ``telemetry_every`` decimates the MCAP
-    array channels (0 switches telemetry off).
+    array channels (0 switches telemetry off). ``threads``: the torch threads the run
+    computes with, part of the key, because float sums in another order give other
+    numbers: one key, one set of numbers, whoever computes it.
     """
 
     scenario: str
@@ -64,20 +82,34 @@ class RunSpec:
     frames: int | None = None
     device: str = "cpu"
     telemetry_every: int = 1
+    threads: int = 1
 
     def load(self):
         from scenarios import load_scenario
         return load_scenario(self.scenario, self.profile, list(self.overrides))
 
     def config(self) -> dict:
-        """Everything the key hashes, JSON-ready."""
+        """Everything the key hashes, JSON-ready; every field checked first (a bad spec is a
+        one-line error before the store is touched)."""
         from controllers.base import get_controller
-        from .config import to_dict
+        from .config import SEED_LIMIT, to_dict
+        from .runner import check_length, resolve_device
+        from .settings import controller_settings
         cls = get_controller(self.controller)
         if self.telemetry_every < 0:
             raise AobenchError(f"telemetry every = {self.telemetry_every}: must be ≥ 0 (0 = off)")
+        if not 0 <= self.seed < SEED_LIMIT:
+            raise AobenchError(f"--seed {self.seed}: must be in [0, 2^63)")
+        if self.frames is not None and self.frames <= 0:
+            raise AobenchError(f"--frames {self.frames}: must be > 0")
+        if not 1 <= self.threads <= 1024:
+            raise AobenchError(f"--threads {self.threads}: must be ≥ 1")
+        resolve_device(self.device)
+        scenario = self.load()
+        controller_settings(cls, scenario.controllers.get(cls.name, {}), dict(self.settings))
+        check_length(scenario, self.controller, self.frames)
         return {"format": RUN_FORMAT, "code_version": code_version(), "controller_source": controller_source(cls),
-                "scenario": to_dict(self.load()), **{k: v for k, v in asdict(self).items() if k != "scenario"},
+                "scenario": to_dict(scenario), **{k: v for k, v in asdict(self).items() if k != "scenario"},
                 "scenario_name": self.scenario}
 
     def key(self) -> str:
@@ -95,6 +127,7 @@ class StoredRun:
     path: Path
     summary: dict
     config: dict
+    reused: bool = False  # read from the store, not computed by the call that returned it
 
     @functools.cached_property
     def frames(self) -> dict:
@@ -147,20 +180,64 @@ class RunInterrupted(KeyboardInterrupt):
         self.kept = kept
 
 
+_KEY = re.compile(r"^[0-9a-f]{16}$")
+#: the files a complete run folder has (``contrast.npy`` and ``telemetry.mcap`` are optional)
+_RUN_FILES = ("config.json", "summary.json", "frames.npz", "learning.json")
+
+
+def _damage(p: Path) -> str | None:
+    """Why the folder ``p`` is not a complete run (None: it is one)."""
+    if not _KEY.match(p.name):
+        return "not a run folder (its name is no run key)"
+    missing = [f for f in _RUN_FILES if not (p / f).is_file()]
+    if missing:
+        return f"missing {', '.join(missing)}"
+    try:
+        summary = json.loads((p / "summary.json").read_text())
+        json.loads((p / "config.json").read_text())
+    except (OSError, ValueError) as e:
+        return f"unreadable JSON ({type(e).__name__})"
+    if not isinstance(summary, dict) or any(k not in summary for k in _SUMMARY_KEYS):
+        return "summary.json lacks the run's fields"
+    return None
+
+
+_SUMMARY_KEYS = ("scenario", "profile", "controller", "seed", "device", "strehl_h", "residual_rms_nm", "stable")
+
+
 class RunStore:
-    """Runs on disk under ``root`` (default :func:`default_store_root`), with an SQLite index."""
+    """Runs on disk under ``root`` (default :func:`default_store_root`), with an SQLite index.
+
+    A folder that is not a complete run (a stray folder, a half-written or damaged run) is
+    skipped: it is listed by :meth:`damaged`, never indexed, never served; asking for its
+    run computes it again. ``index.sqlite`` is derived data: a corrupt one is rebuilt from
+    the folders with a warning. Two processes asking for the same run compute it once: the
+    second waits on the run's lock (``.locks/<key>.lock``, ``fcntl``) and reuses it.
+    """
 
     def __init__(self, root=None):
+        if root is not None and str(root) == "" or root is None and os.environ.get("AOBENCH_STORE") == "":
+            raise AobenchError("--store '': give a folder")
         self.root = Path(root) if root is not None else default_store_root()
-        self.root.mkdir(parents=True, exist_ok=True)
+        _check_root(self.root)
         self._clean_dead_temporaries()
         self.sync_index()
 
     # -- index -------------------------------------------------------------------------
     def _db(self) -> sqlite3.Connection:
-        con = sqlite3.connect(self.root / "index.sqlite", timeout=60)
-        con.execute(f"CREATE TABLE IF NOT EXISTS runs ({_COLUMNS})")
-        return con
+        path = self.root / "index.sqlite"
+        try:
+            con = sqlite3.connect(path, timeout=60)
+            con.execute(f"CREATE TABLE IF NOT EXISTS runs ({_COLUMNS})")
+            con.execute("SELECT count(*) FROM runs").fetchone()
+            return con
+        except sqlite3.DatabaseError as e:
+            print(f"aobench: warning: the run index {path} is unreadable ({e}); rebuilding it from the run folders",
+                  file=sys.stderr)
+            path.unlink(missing_ok=True)
+            con = sqlite3.connect(path, timeout=60)
+            con.execute(f"CREATE TABLE IF NOT EXISTS runs ({_COLUMNS})")
+            return con
 
     def _index_row(self, key: str, summary: dict, created: float) -> tuple:
         first = lambda v: v[0] if isinstance(v, list) else v  # noqa: E731
@@ -169,14 +246,22 @@ class RunStore:
                 int(bool(first(summary["stable"]))), summary.get("latency_ms_p50"), summary.get("latency_ms_p99"),
                 summary.get("code_version"), json.dumps(summary.get("settings", {})), created)
 
+    def _folders(self) -> list[Path]:
+        return [p for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".")]
+
+    def damaged(self) -> dict[str, str]:
+        """{folder name: why} of the folders that are not complete runs."""
+        return {p.name: why for p in self._folders() if (why := _damage(p))}
+
     def sync_index(self) -> None:
         """Make the index list exactly the complete run folders."""
-        on_disk = {p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".")}
-        with self._db() as con:
+        complete = {p.name for p in self._folders() if _damage(p) is None}
+        con = self._db()
+        with con:
             indexed = {k for (k,) in con.execute("SELECT key FROM runs")}
-            for key in indexed - on_disk:
+            for key in indexed - complete:
                 con.execute("DELETE FROM runs WHERE key = ?", (key,))
-            for key in on_disk - indexed:
+            for key in complete - indexed:
                 p = self.root / key
                 con.execute(f"INSERT OR REPLACE INTO runs VALUES ({','.join('?' * 14)})",
                             self._index_row(key, json.loads((p / "summary.json").read_text()),
@@ -201,32 +286,64 @@ class RunStore:
         return rows
 
     # -- runs ----------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def _lock(self, key: str, exclusive: bool):
+        """The run's lock: shared to read it, exclusive to compute or replace it."""
+        locks = self.root / ".locks"
+        locks.mkdir(exist_ok=True)
+        with open(locks / f"{key}.lock", "a") as f:
+            fcntl.flock(f, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+            try:
+                yield
+            finally:
+                fcntl.flock(f, fcntl.LOCK_UN)
+
     def has(self, spec: RunSpec) -> bool:
-        return (self.root / spec.key()).is_dir()
+        """Whether the store holds the complete run of ``spec``."""
+        return _damage(self.root / spec.key()) is None if (self.root / spec.key()).is_dir() else False
 
     def load(self, key: str) -> StoredRun:
+        """The complete run ``key``, read whole under its shared lock (a run being replaced
+        is read before or after, never half)."""
+        with self._lock(key, exclusive=False):
+            return self._read(key)
+
+    def _read(self, key: str) -> StoredRun:
         p = self.root / key
         if not p.is_dir():
             raise AobenchError(f"no run {key} in the store {self.root}")
-        return StoredRun(key, p, json.loads((p / "summary.json").read_text()),
-                         json.loads((p / "config.json").read_text()))
+        if why := _damage(p):
+            raise AobenchError(f"run {key} in the store {self.root} is damaged: {why}")
+        run = StoredRun(key, p, json.loads((p / "summary.json").read_text()),
+                        json.loads((p / "config.json").read_text()))
+        _ = run.frames  # read now, under the lock
+        return run
 
     def get(self, spec: RunSpec, force: bool = False, progress: bool = True) -> StoredRun:
-        """The stored run for ``spec``; computed (and stored) if missing or ``force``."""
+        """The stored run for ``spec``; computed (and stored) if missing, damaged or ``force``.
+        While one process computes a run, another asking for it waits and reuses it."""
         key = spec.key()
-        if not force and (self.root / key).is_dir():
-            return self.load(key)
-        tmp = self.root / f".tmp-{_HOST}-{os.getpid()}-{key}"
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir()
-        try:
-            self._compute(spec, key, tmp, progress)
-            self._publish(tmp, key)
-        except KeyboardInterrupt:
-            raise RunInterrupted(self._keep_telemetry(tmp, key)) from None
-        finally:
+        if not force and self.has(spec):
+            return self._reused(self.load(key))
+        with self._lock(key, exclusive=True):
+            if not force and self.has(spec):  # computed by another process while this one waited
+                return self._reused(self._read(key))
+            tmp = self.root / f".tmp-{_HOST}-{os.getpid()}-{key}"
             shutil.rmtree(tmp, ignore_errors=True)
-        return self.load(key)
+            tmp.mkdir()
+            try:
+                self._compute(spec, key, tmp, progress)
+                self._publish(tmp, key)
+            except KeyboardInterrupt:
+                raise RunInterrupted(self._keep_telemetry(tmp, key)) from None
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+            return self._read(key)
+
+    @staticmethod
+    def _reused(run: StoredRun) -> StoredRun:
+        run.reused = True
+        return run
 
     def _keep_telemetry(self, tmp: Path, key: str) -> Path | None:
         """An interrupted run's telemetry (closed by ``_compute``) → ``.interrupted/<key>.mcap``."""
@@ -242,8 +359,9 @@ class RunStore:
         from .calibration import calibrate
         from .runner import run
         from .telemetry import TelemetryWriter
+        from .threads import fixed_threads
         from .tuning import resolve_settings
-        config = spec.config()
+        config = spec.config()  # checks the spec, its settings and its length before calibration and tuning
         scenario = spec.load()
         actuator = _central_actuator(calibrate(scenario))
         tele = None
@@ -252,10 +370,11 @@ class RunStore:
                                    metadata={"scenario": spec.scenario, "profile": spec.profile,
                                              "controller": spec.controller, "seed": spec.seed, "key": key,
                                              "every": spec.telemetry_every})
-        settings = resolve_settings(scenario, spec.controller, dict(spec.settings), spec.device)
         try:
-            r = run(scenario, spec.controller, seed=spec.seed, frames=spec.frames, settings=settings,
-                    device=spec.device, progress=progress, record_actuators=(actuator,), telemetry=tele)
+            with fixed_threads(spec.threads):
+                settings = resolve_settings(scenario, spec.controller, dict(spec.settings), spec.device)
+                r = run(scenario, spec.controller, seed=spec.seed, frames=spec.frames, settings=settings,
+                        device=spec.device, progress=progress, record_actuators=(actuator,), telemetry=tele)
         finally:
             if tele is not None:
                 tele.close()
@@ -270,18 +389,15 @@ class RunStore:
         (tmp / "summary.json").write_text(json.dumps(summary, indent=1))  # written last
 
     def _publish(self, tmp: Path, key: str) -> None:
+        """Put the run in place (under the run's exclusive lock, so no reader sees the swap)."""
         final = self.root / key
-        if final.exists():  # --force: move the old run aside, then put the new one in place
+        if final.exists():  # --force or a damaged run: move the old one aside, then the new one in
             trash = self.root / f".old-{_HOST}-{os.getpid()}-{key}"
             os.rename(final, trash)
             os.rename(tmp, final)
             shutil.rmtree(trash, ignore_errors=True)
         else:
-            try:
-                os.rename(tmp, final)
-            except OSError:  # another process finished the same run first: keep theirs
-                if not (final / "summary.json").exists():
-                    raise
+            os.rename(tmp, final)
         with self._db() as con:
             con.execute(f"INSERT OR REPLACE INTO runs VALUES ({','.join('?' * 14)})",
                         self._index_row(key, json.loads((final / "summary.json").read_text()), time.time()))

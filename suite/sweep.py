@@ -2,7 +2,9 @@
 
 Stored runs are skipped, so a killed sweep restarted does only what is missing. The
 tuned values the runs need are computed first, once each, so parallel runs do not
-tune the same gain twice. A failed run is reported and does not stop the others.
+tune the same gain twice. A failed run is reported and does not stop the others; on the
+local backend each run has its own worker process, so a worker killed (for memory, say)
+costs only its run, and the workers die with the sweep's process.
 
 Backends: ``local`` (a process pool on this machine, default all cores) and ``dask``
 (``distributed``: an existing scheduler at ``address``, or a local cluster). Runs on a
@@ -11,13 +13,14 @@ CUDA device ask Dask for one ``GPU`` resource (start workers with ``--resources 
 
 from dataclasses import dataclass, field
 import os
+import sys
 
 from tqdm.auto import tqdm
 
 from .errors import AobenchError
 from .store import RunSpec, RunStore
 
-__all__ = ["SweepReport", "parse_seeds", "expand", "sweep", "BACKENDS"]
+__all__ = ["SweepReport", "WorkerDied", "WorkerFailed", "parse_seeds", "expand", "sweep", "BACKENDS"]
 
 BACKENDS = ("local", "dask")
 
@@ -33,6 +36,8 @@ def parse_seeds(text: str) -> list[int]:
         raise AobenchError(f"--seeds {text!r}: expected a range like 0-4 or a list like 0,3,7") from None
     if not out:
         raise AobenchError(f"--seeds {text!r}: no seeds")
+    if not all(0 <= s < 2 ** 63 for s in out):
+        raise AobenchError(f"--seeds {text!r}: seeds must be in [0, 2^63)")
     return sorted(set(out))
 
 
@@ -86,10 +91,8 @@ def tune_task(scenario, profile, overrides, controller, device, threads=1) -> st
     return f"{scenario}/{profile}/{controller}"
 
 
-def run_task(spec: RunSpec, store_root: str, force: bool = False, threads: int = 1) -> dict:
-    """One run in a worker; returns its index row."""
-    import torch
-    torch.set_num_threads(threads)
+def run_task(spec: RunSpec, store_root: str, force: bool = False) -> dict:
+    """One run in a worker (with the spec's threads); returns its index row."""
     store = RunStore(store_root)
     stored = store.get(spec, force=force, progress=False)
     s = stored.summary
@@ -106,28 +109,96 @@ class SweepReport:
 _BLAS_THREADS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 
+class WorkerDied(AobenchError):
+    """A local worker process ended without a result (killed, e.g. for memory)."""
+
+
+def _die_with_parent() -> None:
+    """Linux: this process gets SIGKILL when the sweep's process dies (prctl PR_SET_PDEATHSIG)."""
+    try:
+        import ctypes
+        import signal
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() == 1:  # the parent died before the prctl
+        os._exit(1)
+
+
+def _work(conn, fn, args):
+    """A worker process: one task, its result or its error message sent back on ``conn``."""
+    _die_with_parent()
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the sweep's to handle: it ends the workers
+    try:
+        conn.send((True, fn(*args)))
+    except BaseException as e:  # noqa: BLE001  (reported to the sweep, one line)
+        conn.send((False, f"{type(e).__name__}: {e}"))
+    conn.close()
+
+
 class _LocalPool:
-    """Spawned worker processes with ``threads`` BLAS/torch threads each (as Dask's nanny does),
-    so a run gives the same numbers on either backend."""
+    """One spawned process per task, at most ``jobs`` at a time, with ``threads`` BLAS threads
+    each (as Dask's nanny does), so a run gives the same numbers on either backend. A worker
+    that dies costs only its own task; killing the sweep's process kills its workers; Ctrl-C
+    (KeyboardInterrupt in :meth:`as_completed`) starts no further task."""
 
     def __init__(self, jobs, threads):
-        from concurrent.futures import ProcessPoolExecutor
         import multiprocessing
+        self.ctx = multiprocessing.get_context("spawn")
+        self.jobs, self.queue, self.running = jobs, [], {}
         self._saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
-        os.environ.update({k: str(threads) for k in _BLAS_THREADS})  # workers spawn on demand: keep it set
-        self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+        os.environ.update({k: str(threads) for k in _BLAS_THREADS})  # the spawned workers inherit it
 
     def submit(self, fn, *args, gpu=False):
-        return self.pool.submit(fn, *args)
+        from concurrent.futures import Future
+        fut = Future()
+        self.queue.append((fut, fn, args))
+        return fut
+
+    def _start(self):
+        while self.queue and len(self.running) < self.jobs:
+            fut, fn, args = self.queue.pop(0)
+            mine, theirs = self.ctx.Pipe(duplex=False)
+            proc = self.ctx.Process(target=_work, args=(theirs, fn, args), daemon=True)
+            proc.start()
+            theirs.close()
+            self.running[mine] = (fut, proc)
 
     def as_completed(self, futures):
-        from concurrent.futures import as_completed
-        return as_completed(futures)
+        from multiprocessing.connection import wait
+        wanted = set(futures)
+        while any(not f.done() for f in wanted):
+            self._start()
+            for conn in wait(list(self.running)):
+                fut, proc = self.running.pop(conn)
+                try:
+                    ok, value = conn.recv()
+                except (EOFError, OSError):
+                    proc.join()
+                    ok, value = False, WorkerDied(f"the worker died (exit code {proc.exitcode}; killed, e.g. for memory?)")
+                conn.close()
+                proc.join()
+                if ok:
+                    fut.set_result(value)
+                else:
+                    fut.set_exception(value if isinstance(value, Exception) else WorkerFailed(value))
+                if fut in wanted:
+                    yield fut
 
     def close(self):
-        self.pool.shutdown(cancel_futures=True)
+        self.queue.clear()
+        for conn, (fut, proc) in self.running.items():
+            proc.kill()
+            proc.join()
+            conn.close()
+        self.running.clear()
         for k, v in self._saved.items():
             os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
+
+
+class WorkerFailed(AobenchError):
+    """A task raised in its worker; the message is the worker's ``Type: message``."""
 
 
 class _DaskPool:
@@ -169,9 +240,9 @@ def _drain(pool, futures: dict, desc: str, progress: bool, on_done, on_fail):
         try:
             on_done(fut.result())
         except Exception as e:  # one failed run is reported, the others go on
-            msg = f"{type(e).__name__}: {e}"
+            msg = str(e) if isinstance(e, (WorkerFailed, WorkerDied)) else f"{type(e).__name__}: {e}"
             on_fail(label, msg)
-            bar.write(f"failed: {label}: {msg}")
+            bar.write(f"failed: {label}: {msg}", file=sys.stderr)
         bar.update()
     bar.close()
 
@@ -183,14 +254,19 @@ def sweep(specs: list[RunSpec], store_root=None, jobs: int | None = None, backen
         raise AobenchError(f"unknown backend {backend!r}; valid choices: {', '.join(BACKENDS)}")
     if address and backend != "dask":
         raise AobenchError("--address needs --backend dask")
-    jobs = jobs or os.cpu_count() or 1
-    if jobs < 1:
+    if jobs is not None and jobs < 1:
         raise AobenchError(f"--jobs {jobs}: must be ≥ 1")
+    jobs = jobs or os.cpu_count() or 1
     store = RunStore(store_root)
     report = SweepReport()
     todo = []
     for sp in specs:
-        (todo.append(sp) if force or not store.has(sp) else report.reused.append(sp.label()))
+        try:
+            stored = store.has(sp)  # checks the spec too
+        except AobenchError as e:  # a bad spec fails alone, reported with the others
+            report.failed.append((sp.label(), f"{type(e).__name__}: {e}"))
+            continue
+        (todo.append(sp) if force or not stored else report.reused.append(sp.label()))
     if not todo:
         return report
     todo.sort(key=_cost_rank)  # longest first, so the short runs fill in around them
@@ -201,7 +277,7 @@ def sweep(specs: list[RunSpec], store_root=None, jobs: int | None = None, backen
                    for t in _tunings(todo)}
         if tunings:
             _drain(pool, tunings, "tuning", progress, lambda r: None, lambda label, msg: report.failed.append((label, msg)))
-        runs = {pool.submit(run_task, sp, str(store.root), force, threads, gpu=sp.device.startswith("cuda")): sp.label()
+        runs = {pool.submit(run_task, sp, str(store.root), force, gpu=sp.device.startswith("cuda")): sp.label()
                 for sp in todo}
         _drain(pool, runs, "sweep", progress, report.done.append, lambda label, msg: report.failed.append((label, msg)))
     finally:

@@ -12,6 +12,7 @@ exactly what was written. Log time = frame / frame rate (ns).
 """
 
 import base64
+import functools
 import json
 from pathlib import Path
 
@@ -103,6 +104,21 @@ def _open(path):
         raise AobenchError(f"{path}: not a readable MCAP file ({e})") from None
 
 
+def _readable(fn):
+    """``fn(path)`` with any failure of a damaged file (truncated, bit-flipped, not aobench's)
+    as one ``AobenchError`` line naming the file."""
+    @functools.wraps(fn)
+    def wrapper(path):
+        try:
+            return fn(path)
+        except AobenchError:
+            raise
+        except Exception as e:  # noqa: BLE001  (the mcap reader, json and numpy raise their own errors)
+            raise AobenchError(f"{path}: not a readable aobench telemetry file ({type(e).__name__}: {e})") from None
+    return wrapper
+
+
+@_readable
 def read_telemetry(path) -> dict:
     """Every channel back as arrays.
 
@@ -141,12 +157,15 @@ def read_telemetry(path) -> dict:
     return out
 
 
+@_readable
 def telemetry_summary(path) -> dict:
     """Channels with message counts, the frame range, the run's metadata and its headline numbers."""
     t = read_telemetry(path)
     f, reader = _open(path)
     with f:
         summary = reader.get_summary()
+    if summary is None or not t["metadata"]:
+        raise AobenchError(f"{path}: not an aobench telemetry file (no summary or no aobench metadata)")
     counts = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
     out = {"file": str(path), "size_mb": round(Path(path).stat().st_size / 1e6, 3), "channels": counts,
            **{k: t["metadata"].get(k) for k in ("scenario", "profile", "controller", "seed")}}

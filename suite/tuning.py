@@ -3,7 +3,9 @@ and the settings of a run with every tuned placeholder filled (:func:`resolve_se
 
 import hashlib
 import json
+import math
 import os
+import sys
 import tempfile
 
 from controllers.base import get_controller
@@ -11,12 +13,14 @@ from .calibration import cache_dir
 from .config import to_dict
 from .errors import AobenchError
 from .runner import run
+from .threads import fixed_threads
 from .settings import controller_settings, defaults, resolve
 from .version import code_version
 
 __all__ = ["choose", "resolve_settings", "tune", "tuned_value", "tuning_key"]
 
 TUNING_VERSION = 3
+TUNING_THREADS = 1  # torch threads of a tuning run: one tuning, one answer, whoever computes it
 #: values whose Strehl is within this of the best count as tied; the lowest tied value wins,
 #: the one farther from the stability edge of a flat optimum
 TIE_STREHL = 0.002
@@ -53,10 +57,10 @@ def tune(scenario, controller: str, device: str = "cpu", progress: bool = True) 
     if not cls.tunable:
         raise AobenchError(f"controller {controller!r} has no tunable setting")
     grid = list(cls.tune_grid or scenario.protocol.tune_gains)
-    result = run(scenario, controller, frames=scenario.protocol.tune_frames,
-                 settings=resolve_settings(scenario, controller, {cls.tunable: grid}, device),
-                 device=device, batch=len(grid),
-                 shared_turbulence=True, progress=progress)
+    settings = resolve_settings(scenario, controller, {cls.tunable: grid}, device)
+    with fixed_threads(TUNING_THREADS):
+        result = run(scenario, controller, frames=scenario.protocol.tune_frames, settings=settings, device=device,
+                     batch=len(grid), shared_turbulence=True, progress=progress)
     s = result.summary
     strehl = s["strehl_h"] if len(grid) > 1 else [s["strehl_h"]]
     stable = s["stable"] if len(grid) > 1 else [s["stable"]]
@@ -74,11 +78,28 @@ def choose(grid, strehl, stable) -> int:
     return min((i for i in ok if strehl[i] >= top - TIE_STREHL), key=lambda i: grid[i])
 
 
+def _read_cache(path, scenario, controller: str) -> dict | None:
+    """A cached :func:`tune` result, or None unless it is whole and consistent: its grid the
+    controller's, its best value a stable one of the grid, chosen by :func:`choose`."""
+    cls = get_controller(controller)
+    grid = list(cls.tune_grid or scenario.protocol.tune_gains)
+    try:
+        r = json.loads(path.read_text())
+        ok = (r["setting"] == cls.tunable and r["grid"] == grid and len(r["strehl_h"]) == len(r["stable"]) == len(grid)
+              and all(isinstance(x, (int, float)) and math.isfinite(x) for x in r["strehl_h"])
+              and r["best"] == grid[choose(grid, r["strehl_h"], r["stable"])])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return r if ok else None
+
+
 def tuned_value(scenario, controller: str, device: str = "cpu", progress: bool = True) -> dict:
     """The cached :func:`tune` result for (scenario, profile, controller), computed once."""
     path = cache_dir() / "tuning" / f"{scenario.name}-{scenario.profile}-{controller}-{tuning_key(scenario, controller)}.json"
     if path.exists():
-        return json.loads(path.read_text())
+        if (cached := _read_cache(path, scenario, controller)) is not None:
+            return cached
+        print(f"aobench: warning: the tuning cache {path} is damaged; tuning again", file=sys.stderr)
     result = tune(scenario, controller, device=device, progress=progress)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".json")

@@ -9,6 +9,7 @@ scenario itself, so a new or edited TOML changes only the runs it describes.
 
 import functools
 import hashlib
+from importlib import metadata
 import inspect
 from pathlib import Path
 
@@ -18,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 #: the files and folders (relative to the project root) whose code makes a run's numbers
 RUN_SOURCES = ("suite/optics", "suite/calibration", "suite/config.py", "suite/settings.py", "suite/plant.py",
-               "suite/runner.py", "suite/metrics.py", "suite/contrast.py", "suite/tuning.py",
+               "suite/runner.py", "suite/metrics.py", "suite/contrast.py", "suite/tuning.py", "suite/threads.py",
                "controllers", "scenarios/__init__.py")
 _SUFFIXES = (".py", ".cpp")  # the PETS kernel's C++ source is part of its numbers
 
@@ -43,8 +44,13 @@ def code_version() -> str:
 
 
 def controller_source(cls) -> str:
-    """``"in-tree"`` for a controller that :func:`code_version` covers; a plugin's module hash."""
+    """``"in-tree"`` for a controller that :func:`code_version` covers (``controllers/``);
+    for a plugin, wherever it is installed (editable, inside this folder, site-packages), a
+    hash of its distribution's name and version and its module's source."""
     mod = inspect.getmodule(cls)
     if mod is None or Path(inspect.getfile(mod)).resolve().is_relative_to(ROOT / "controllers"):
         return "in-tree"
-    return hashlib.sha256(inspect.getsource(mod).encode()).hexdigest()[:12]
+    top = mod.__name__.partition(".")[0]
+    dists = sorted(f"{d}=={metadata.version(d)}" for d in metadata.packages_distributions().get(top, []))
+    h = hashlib.sha256(" ".join(dists).encode() + b"\0" + inspect.getsource(mod).encode())
+    return h.hexdigest()[:12]

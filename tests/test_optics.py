@@ -103,7 +103,7 @@ def test_full_field_centroid_measures_the_geometric_tilt():
 def test_flat_wavefront_spot_is_centred(wfs_setup):
     pupil, wfs = wfs_setup
     img = wfs.lenslets.images(torch.zeros(1, pupil.n, pupil.n, dtype=torch.float64), 1e4)
-    assert centroid(img).abs().max().item() < 1e-9
+    assert centroid(img)[0].abs().max().item() < 1e-9
     full = img[0, np.flatnonzero(pupil.lit_fraction[pupil.valid] == 1.0)[0]]
     assert full.sum().item() == pytest.approx(1e4 * 0.91, rel=0.05)  # ~9 % of light falls outside 10 px
 

@@ -64,7 +64,7 @@ def test_a_failed_run_leaves_nothing(tmp_path, monkeypatch):
     store = RunStore(tmp_path)
     with pytest.raises(RuntimeError):
         store.get(SPEC, progress=False)
-    assert [p.name for p in tmp_path.iterdir()] == ["index.sqlite"] and store.query() == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".locks", "index.sqlite"] and store.query() == []
 
 
 def test_the_index_follows_the_folders_and_dead_temporaries_go(tmp_path):

@@ -1,6 +1,9 @@
 """Sweeps: resumable after SIGKILL, failures isolated, Dask gives the local results."""
 
 import json
+from pathlib import Path
+import random
+import shutil
 import os
 import signal
 import subprocess
@@ -65,7 +68,7 @@ def test_a_sweep_killed_mid_way_finishes_on_restart(tmp_path):
     summary = json.loads(out.stdout)
     assert summary["reused"] == len(done_before) and summary["computed"] == 6 - len(done_before)
     store = RunStore(tmp_path)
-    folders = sorted(d.name for d in tmp_path.iterdir() if d.is_dir())
+    folders = sorted(d.name for d in tmp_path.iterdir() if d.is_dir() and d.name != ".locks")
     rows = store.query()
     assert folders == sorted(r["key"] for r in rows) and len(rows) == 6  # no temporaries, none twice
     assert sorted(r["seed"] for r in rows) == list(range(6))
@@ -83,3 +86,67 @@ def test_the_dask_backend_gives_the_local_results(tmp_path):
         ra, rb = a.load(sp.key()), b.load(sp.key())
         assert ra.summary["strehl_h"] == rb.summary["strehl_h"]
         assert np.array_equal(ra.frames["residual_rms_m"], rb.frames["residual_rms_m"])
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
+    return [int(x) for x in out]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir() or shutil.which("pgrep") is None, reason="needs /proc and pgrep")
+def test_a_killed_worker_costs_its_run_a_killed_sweep_leaves_no_worker_and_a_rerun_completes(tmp_path):
+    """SIGKILL one worker of a sweep: only its run fails, the others finish. SIGKILL the
+    sweep's own process (not its group): its workers die with it. The rerun then completes
+    the sweep: no run lost, none twice, every array equal to an uninterrupted sweep's."""
+    rng = random.Random(0)
+    cmd = [sys.executable, "-m", "suite.cli", "sweep", "--scenarios", "mag0", "--controllers", "integrator",
+           "--seeds", "0-5", "--frames", "300", "--set", "controller.gain=0.4", "--jobs", "2", "--json"]
+    store_dir = tmp_path / "store"
+    p = subprocess.Popen(cmd + ["--store", str(store_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not _children(p.pid):
+        time.sleep(0.05)
+    time.sleep(rng.uniform(0.5, 3.0))
+    victim = [c for c in _children(p.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text()]
+    assert victim, "no worker to kill"
+    os.kill(victim[0], signal.SIGKILL)
+    out, err = p.communicate(timeout=600)
+    assert p.returncode == 2 and "the worker died" in out + err
+    first = json.loads(out)
+    assert len(first["failed"]) == 1 and first["computed"] == 5
+
+    # the sweep's own process killed: no worker outlives it
+    p = subprocess.Popen(cmd + ["--store", str(store_dir), "--force"], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len([c for c in _children(p.pid)
+                                          if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text()]) < 2:
+        time.sleep(0.05)
+    time.sleep(rng.uniform(0.2, 2.0))
+    workers = _children(p.pid)
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    deadline = time.time() + 20
+    while time.time() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.1)
+    assert not any(_alive(w) for w in workers), "workers outlived the sweep"
+
+    again = subprocess.run(cmd + ["--store", str(store_dir)], capture_output=True, text=True)
+    assert again.returncode == 0, again.stderr
+    clean = subprocess.run(cmd + ["--store", str(tmp_path / "clean")], capture_output=True, text=True)
+    assert clean.returncode == 0, clean.stderr
+    a, b = RunStore(store_dir), RunStore(tmp_path / "clean")
+    rows = a.query()
+    assert len(rows) == 6 and sorted(r["seed"] for r in rows) == list(range(6)) and not a.damaged()
+    assert {r["key"] for r in rows} == {r["key"] for r in b.query()}
+    for r in rows:
+        fa, fb = a.load(r["key"]).frames, b.load(r["key"]).frames
+        assert all(np.array_equal(fa[k], fb[k]) for k in ("residual_rms_m", "open_loop_rms_m", "reward", "command"))

@@ -25,7 +25,7 @@ import torch
 from .grid import ActuatorGrid
 from .model import STATE_CHANNELS, ProbabilisticEnsemble
 
-__all__ = ["KernelReward", "KernelUnavailable", "compiler", "library"]
+__all__ = ["KernelReward", "KernelUnavailable", "compiler", "kernel_path", "library"]
 
 SOURCE = Path(__file__).with_name("cpu_kernel.cpp")
 BLOCK = 16  # candidates per vector (NB in the source)
@@ -53,28 +53,59 @@ def _machine() -> str:
         return platform.processor() or platform.machine()
 
 
+def _flags(hidden: int, skip: bool, change: bool) -> list[str]:
+    return ["-O3", "-march=native", "-std=c++17", "-shared", "-fPIC",
+            f"-DHIDDEN={hidden}", f"-DSKIP={int(skip)}", f"-DCHANGE={int(change)}"]
+
+
+def kernel_path(cxx: str, hidden: int, skip: bool, change: bool) -> Path:
+    """Where the kernel of one network shape, compiler and machine lives (``<cache>/kernels``)."""
+    from suite.calibration import cache_dir
+    key = hashlib.sha256("\0".join([SOURCE.read_text(), cxx, *_flags(hidden, skip, change), _machine()]).encode())
+    return cache_dir() / "kernels" / f"pets_reward_{key.hexdigest()[:16]}.so"
+
+
+def _private_folder(folder: Path) -> None:
+    """Create ``folder`` with mode 0700; refuse one that someone else could write to."""
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    st = folder.stat()
+    if st.st_uid != os.getuid() or st.st_mode & 0o022:
+        raise KernelUnavailable(f"the PETS CPU kernel's folder {folder} is writable by others or not yours; "
+                                "refusing to load code from it (chmod 700 it, or remove it)")
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 @functools.cache
 def library(hidden: int, skip: bool, change: bool) -> ctypes.CDLL:
-    """The kernel for one network shape, built on first use; :class:`KernelUnavailable` when it cannot be."""
-    from suite.calibration import cache_dir
+    """The kernel for one network shape, built on first use; :class:`KernelUnavailable` when it cannot be.
+
+    It is loaded only if it is the file this suite built: its SHA-256, recorded beside it
+    (``.so.sha256``) when it was built in a private (0700) folder, must match."""
     cxx = compiler()
     if cxx is None:
         raise KernelUnavailable("the PETS CPU kernel needs a C++ compiler (g++, c++ or $CXX) and none is on the PATH")
-    flags = ["-O3", "-march=native", "-std=c++17", "-shared", "-fPIC",
-             f"-DHIDDEN={hidden}", f"-DSKIP={int(skip)}", f"-DCHANGE={int(change)}"]
-    key = hashlib.sha256("\0".join([SOURCE.read_text(), cxx, *flags, _machine()]).encode()).hexdigest()[:16]
-    path = cache_dir() / "kernels" / f"pets_reward_{key}.so"
-    if not path.exists():
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            done = subprocess.run([cxx, *flags, str(SOURCE), "-o", str(tmp)], capture_output=True, text=True)
-            if done.returncode == 0:
-                os.replace(tmp, path)
-        except OSError as e:
-            raise KernelUnavailable(f"the PETS CPU kernel could not be built into {path.parent}: {e}") from e
-        if done.returncode:
-            raise KernelUnavailable(f"the PETS CPU kernel did not build ({cxx}): {done.stderr.strip()[-2000:]}")
+    path = kernel_path(cxx, hidden, skip, change)
+    digest = path.with_name(path.name + ".sha256")
+    try:
+        _private_folder(path.parent)
+        if not path.exists():
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            done = subprocess.run([cxx, *_flags(hidden, skip, change), str(SOURCE), "-o", str(tmp)],
+                                  capture_output=True, text=True)
+            if done.returncode:
+                raise KernelUnavailable(f"the PETS CPU kernel did not build ({cxx}): {done.stderr.strip()[-2000:]}")
+            digest_tmp = digest.with_suffix(f".{os.getpid()}.tmp")
+            digest_tmp.write_text(_sha256(tmp))
+            os.replace(digest_tmp, digest)
+            os.replace(tmp, path)
+    except OSError as e:
+        raise KernelUnavailable(f"the PETS CPU kernel could not be built into {path.parent}: {e}") from e
+    if not digest.is_file() or digest.read_text().strip() != _sha256(path):
+        raise KernelUnavailable(f"refusing to load {path}: it is not the kernel this suite built (its SHA-256 "
+                                "differs from the one recorded at build time); delete it to rebuild")
     lib = ctypes.CDLL(str(path))
     p, i = ctypes.c_void_p, ctypes.c_int
     lib.pets_reward.argtypes = [p, i, i, i, i, i, i, *[p] * 10, ctypes.c_float, p]

@@ -9,6 +9,7 @@ import hashlib
 import json
 import os
 from pathlib import Path
+import sys
 import tempfile
 import time
 
@@ -16,6 +17,8 @@ import numpy as np
 import torch
 
 from ..config import Scenario, to_dict
+from ..errors import ConfigError
+from ..threads import fixed_threads
 from ..optics.shack_hartmann import ShackHartmann
 from .interaction import interaction_matrix
 from .kl import covariance_kernel, influence_functions, kl_basis
@@ -24,6 +27,7 @@ from .reconstructor import choose_modes, projector, reconstructor
 __all__ = ["Calibration", "calibrate", "cache_dir", "calibration_key"]
 
 CALIBRATION_VERSION = 2
+CALIBRATION_THREADS = 1  # one optics, one calibration, whoever computes it (suite/threads.py)
 
 
 def cache_dir() -> Path:
@@ -101,6 +105,10 @@ def _compute(scenario: Scenario, key: str) -> Calibration:
     kernel = covariance_kernel(pupil.n, pupil.pixel_m, [(l.fraction, l.L0_m) for l in cfg.atmosphere.layers])
     b_all, var = kl_basis(funcs, pupil.mask, kernel)
     del funcs
+    if cal.n_modes > b_all.shape[1]:
+        raise ConfigError(f"calibration.n_modes = {cal.n_modes}: this plant's KL basis has {b_all.shape[1]} modes "
+                          f"({len(index)} actuators less piston); give at most {b_all.shape[1]}, or 0 to choose by "
+                          "calibration.max_condition")
     k = cal.n_modes if cal.n_modes > 0 else choose_modes(d, b_all, cal.max_condition)
     b = b_all[:, :k]
     c, cond = reconstructor(d, b)
@@ -108,15 +116,31 @@ def _compute(scenario: Scenario, key: str) -> Calibration:
                        cfg.delay_frames, cfg.frame_rate_hz, key, time.perf_counter() - t0)
 
 
+def _read_cache(path: Path, key: str) -> Calibration | None:
+    """The cached calibration, or None if the file is unreadable or its arrays disagree."""
+    try:
+        with np.load(path) as z:
+            meta = json.loads(str(z["meta"]))
+            calib = Calibration(**{a: z[a] for a in _ARRAYS}, **meta, key=key)
+    except Exception:  # noqa: BLE001  (any damage: truncated zip, missing array, bad JSON)
+        return None
+    n_act, n_slopes, n_modes = calib.n_actuators, calib.n_slopes, calib.kl_basis.shape[1]
+    shapes = {"interaction_matrix": (n_slopes, n_act), "kl_basis": (n_act, n_modes), "kl_variance": (n_modes,),
+              "reconstructor": (n_act, n_slopes), "projector": (n_act, n_act)}
+    ok = all(getattr(calib, a).shape == shape and np.isfinite(getattr(calib, a)).all() for a, shape in shapes.items())
+    return calib if ok else None
+
+
 def calibrate(scenario: Scenario, use_cache: bool = True) -> Calibration:
     """Calibrate ``scenario``'s nominal plant, reading/writing the disk cache."""
     key = calibration_key(scenario)
     path = cache_dir() / "calibration" / f"{key}.npz"
     if use_cache and path.exists():
-        with np.load(path) as z:
-            meta = json.loads(str(z["meta"]))
-            return Calibration(**{a: z[a] for a in _ARRAYS}, **meta, key=key)
-    calib = _compute(scenario, key)
+        if (calib := _read_cache(path, key)) is not None:
+            return calib
+        print(f"aobench: warning: the calibration cache {path} is damaged; recomputing it", file=sys.stderr)
+    with fixed_threads(CALIBRATION_THREADS):
+        calib = _compute(scenario, key)
     if use_cache:
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {"n_side": calib.n_side, "condition_number": calib.condition_number,

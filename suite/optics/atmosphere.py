@@ -212,7 +212,7 @@ class Atmosphere:
         self.layers = []
         for i, spec in enumerate(layers):
             g = torch.Generator(device=device)
-            g.manual_seed(int(seed) * 1000 + i)
+            g.manual_seed((int(seed) * 1000 + i) % 2 ** 64)
             self.layers.append(InfiniteLayer(spec, n, pixel_m, batch, g, device, dtype))
 
     def advance(self, dt: float):

@@ -59,20 +59,29 @@ class LensletArray:
         return (spec.real.square() + spec.imag.square()) * (photons * self._norm)
 
 
-def centroid(images: torch.Tensor, threshold: float = 0.0) -> torch.Tensor:
-    """Thresholded centre of gravity, (B, n_valid, P, P) → (B, 2·n_valid) pixels (x, then y).
+#: a plain CoG's flux floor, in standard deviations of a lenslet's summed read noise (σ·P)
+FLUX_FLOOR_SIGMA = 3.0
+
+
+def centroid(images: torch.Tensor, threshold: float = 0.0, flux_floor: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Thresholded centre of gravity, (B, n_valid, P, P) → slopes (B, 2·n_valid) pixels (x,
+    then y) and the number of lenslets (B,) that gave no slope.
 
     Pixels are reduced by ``threshold`` (photo-electrons) and clipped at zero, so noise
-    below it does not pull the centroid to the centre; an empty lenslet gives 0.
+    below it does not pull the centroid to the centre. A lenslet whose (thresholded) total
+    is ≤ ``flux_floor`` (e−; ≥ 0) gives a zero slope that frame, as real centroiders do:
+    without a threshold, read noise makes pixels negative and a near-zero total would
+    divide noise by noise.
     """
     p = images.shape[-1]
     img = torch.clamp(images - threshold, min=0.0) if threshold > 0 else images
     c = torch.arange(p, device=images.device, dtype=images.dtype) - (p - 1) / 2
     total = img.sum(dim=(-2, -1))
-    safe = torch.where(total > 0, total, torch.ones_like(total))
-    cx = (img.sum(dim=-2) * c).sum(-1) / safe
-    cy = (img.sum(dim=-1) * c).sum(-1) / safe
-    return torch.cat([cx, cy], dim=-1)
+    lit = total > flux_floor
+    safe = torch.where(lit, total, torch.ones_like(total))
+    cx = torch.where(lit, (img.sum(dim=-2) * c).sum(-1) / safe, 0.0)
+    cy = torch.where(lit, (img.sum(dim=-1) * c).sum(-1) / safe, 0.0)
+    return torch.cat([cx, cy], dim=-1), (~lit).sum(-1)
 
 
 class ShackHartmann:
@@ -100,9 +109,14 @@ class ShackHartmann:
         return 2 * self.n_valid
 
     def measure(self, opd: torch.Tensor, noise: bool = True) -> torch.Tensor:
-        """Slopes (B, 2·n_valid) in pixels of the residual OPD (B, n, n) in m."""
+        """Slopes (B, 2·n_valid) in pixels of the residual OPD (B, n, n) in m; ``dropped``
+        (B,) counts the lenslets below the flux floor (no slope) in this measurement."""
         img = self.lenslets.images(opd, self.photons)
         if noise and (self.photon_noise or self.read_noise > 0):
             img = self.detector(img)
-            return centroid(img, self.threshold) - self.reference
-        return centroid(img) - self.reference
+            # a plain CoG (no threshold) of read-noisy pixels needs a flux floor; a threshold clips them at 0
+            floor = FLUX_FLOOR_SIGMA * self.read_noise * img.shape[-1] if self.threshold == 0 else 0.0
+            slopes, self.dropped = centroid(img, self.threshold, floor)
+            return slopes - self.reference
+        slopes, self.dropped = centroid(img)
+        return slopes - self.reference

@@ -12,7 +12,9 @@ import numpy as np  # noqa: E402
 from controllers.base import registry  # noqa: E402
 from scenarios import load_scenario  # noqa: E402
 from ..metrics import strehl_per_frame  # noqa: E402
+from ..errors import AobenchError  # noqa: E402
 from ..store import RunSpec, RunStore  # noqa: E402
+from ..sweep import sweep  # noqa: E402
 
 __all__ = ["demo", "format_table"]
 
@@ -34,7 +36,11 @@ def demo(scenario: str, profile: str, out: str, seed: int = 0, device: str = "cp
     out_dir = Path(out) / f"{scenario}-{profile}"
     out_dir.mkdir(parents=True, exist_ok=True)
     store = store or RunStore()
-    results = {name: store.get(RunSpec(scenario, name, profile, seed, device=device)) for name in sorted(registry())}
+    specs = [RunSpec(scenario, name, profile, seed, device=device) for name in sorted(registry())]
+    report = sweep(specs, store.root)  # the runs the store lacks, one per core
+    if report.failed:
+        raise AobenchError(f"demo: {len(report.failed)} run(s) failed: " + "; ".join(f"{l}: {m}" for l, m in report.failed))
+    results = {sp.controller: store.get(sp) for sp in specs}
     rows = [r.summary for r in results.values()]
     table = format_table(rows)
     print(f"{s.name} ({s.description}), profile {profile}, seed {seed}\n{table}")
