@@ -7,17 +7,24 @@ SCENARIO ?= mag0
 
 FIGURES := fig2 fig3 fig4 fig5 fig6 fig7
 
-.PHONY: setup demo test test-slow bench bench-pets bench-oopao convergence clean figures tables regress \
+.PHONY: setup lock demo test test-slow bench bench-pets bench-oopao convergence clean figures tables regress \
 	update-reference paper $(FIGURES)
 
-$(VENV)/.installed: pyproject.toml
+# LOCK: pip constraints with every package's exact version (make lock LOCK=/dev/null re-resolves the ranges)
+LOCK ?= requirements.lock
+
+$(VENV)/.installed: pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -c $(LOCK) torch==2.13.0
+	$(PY) -m pip install -q -c $(LOCK) -e '.[test]'
 	touch $@
 
 setup: $(VENV)/.installed
+
+# the lock file from what .venv holds (after `make clean setup LOCK=/dev/null` for the newest versions)
+lock: setup
+	$(PY) -m pip freeze --exclude-editable | grep -v '^torch==' | sed '1i # Exact versions of every package `make setup` installs beside CPU torch 2.13.0 (pip constraints); make lock' > requirements.lock
 
 demo: setup
 	$(VENV)/bin/aobench demo $(SCENARIO) --profile $(PROFILE)

@@ -122,7 +122,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         if telemetry is not None and t in phases:
             telemetry.event(t, "phase", phases[t])
         w = plant.measure()
-        dropped += plant.wfs.dropped
+        dropped += plant.wfs.dropped  # lenslets without a slope this frame (below the flux floor)
         reward[:, t] = voltage_reward(w @ recon.T).cpu().numpy()
         if prev is not None:
             ctrl.observe(Transition(t - 1, prev[0], prev[1], w))
@@ -146,7 +146,8 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
             rec[t] = plant.dm_command[:, list(record_actuators)].cpu().numpy()
         if telemetry is not None:
             telemetry.frame(t, w.cpu().numpy(), v.cpu().numpy(), res[:, t],
-                            strehl_per_frame(res[:, t], scenario.plant.science_wavelength_m), lat[t], reward[:, t])
+                            strehl_per_frame(res[:, t], scenario.plant.science_wavelength_m), lat[t], reward[:, t],
+                            plant.wfs.dropped.cpu().numpy())
         prev = (w, v)
         if (t + 1) % proto.episode_frames == 0:
             ep = (t + 1) // proto.episode_frames - 1

@@ -73,15 +73,19 @@ class TelemetryWriter:
         self._seq += 1
         self._w.add_message(self._channels[topic], t, json.dumps(msg).encode(), t, self._seq)
 
-    def frame(self, frame: int, slopes, command, residual_rms_m, strehl_h, latency_s: float, reward) -> None:
-        """One loop frame: slopes (B, n_slopes) px, command (B, n_act) m, per-loop metrics (B,)."""
+    def frame(self, frame: int, slopes, command, residual_rms_m, strehl_h, latency_s: float, reward,
+              dropped_lenslets=None) -> None:
+        """One loop frame: slopes (B, n_slopes) px, command (B, n_act) m, per-loop metrics (B,);
+        ``dropped_lenslets`` (B,): lenslets below the WFS's flux floor, without a slope this frame."""
         if frame % self.every == 0:
             self._log("/wfs/slopes", frame, _array_message(frame, slopes, "px"))
             self._log("/dm/command", frame, _array_message(frame, command, "m"))
-        self._log("/loop/metrics", frame, {
-            "frame": frame, "residual_rms_nm": [float(x) * 1e9 for x in residual_rms_m],
-            "strehl_h": [float(x) for x in strehl_h], "latency_ms": float(latency_s) * 1e3,
-            "reward": [float(x) for x in reward]})
+        msg = {"frame": frame, "residual_rms_nm": [float(x) * 1e9 for x in residual_rms_m],
+               "strehl_h": [float(x) for x in strehl_h], "latency_ms": float(latency_s) * 1e3,
+               "reward": [float(x) for x in reward]}
+        if dropped_lenslets is not None:
+            msg["dropped_lenslets"] = [int(x) for x in dropped_lenslets]
+        self._log("/loop/metrics", frame, msg)
 
     def event(self, frame: int, kind: str, name: str, **fields) -> None:
         self._log("/loop/events", frame, {"frame": frame, "kind": kind, "name": str(name), "fields": fields})
@@ -124,7 +128,8 @@ def read_telemetry(path) -> dict:
 
     Returns {"slopes": (N, B, n_slopes) float32, "slopes_frame": (N,), "command": ...,
     "command_frame": ..., "residual_rms_nm": (T, B), "strehl_h": (T, B), "latency_ms": (T,),
-    "reward": (T, B), "metrics_frame": (T,), "events": [dict], "metadata": dict}.
+    "reward": (T, B), "dropped_lenslets": (T, B) (0 in files written before it), "metrics_frame": (T,),
+    "events": [dict], "metadata": dict}.
     """
     f, reader = _open(path)
     arrays = {"/wfs/slopes": ([], []), "/dm/command": ([], [])}
@@ -154,6 +159,7 @@ def read_telemetry(path) -> dict:
     for key in ("residual_rms_nm", "strehl_h", "reward"):
         out[key] = np.asarray([m[key] for m in metrics], dtype=np.float64)
     out["latency_ms"] = np.asarray([m["latency_ms"] for m in metrics], dtype=np.float64)
+    out["dropped_lenslets"] = np.asarray([m.get("dropped_lenslets", [0]) for m in metrics], dtype=np.int64)
     return out
 
 

@@ -79,6 +79,42 @@ def test_two_processes_asking_for_one_run_compute_it_once(tmp_path):
     assert len(RunStore(tmp_path).query()) == 1
 
 
+def test_a_reader_never_sees_a_run_half_replaced(store_with_a_run):
+    """One thread replaces a run again and again (``--force``) while another reads it: every
+    read is whole (before the swap, every load of a run being replaced failed 0.5 % of the time)."""
+    import threading
+    store, run = store_with_a_run
+    spec = RunSpec("mag0", "integrator", "ci", 0, **SPEC)
+    stop, errors, reads = threading.Event(), [], [0]
+
+    def replace():
+        try:
+            for _ in range(6):
+                RunStore(store.root).get(spec, force=True, progress=False)
+        except Exception as e:  # noqa: BLE001
+            errors.append(e)
+        stop.set()
+
+    def read():
+        reader = RunStore(store.root)
+        while not stop.is_set():
+            try:
+                got = reader.load(run.key)
+                assert got.frames["residual_rms_m"].shape == run.frames["residual_rms_m"].shape
+                reads[0] += 1
+            except Exception as e:  # noqa: BLE001
+                errors.append(e)
+                return
+
+    threads = [threading.Thread(target=replace), threading.Thread(target=read)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=300)
+    assert not errors, errors
+    assert reads[0] > 10
+
+
 def test_run_and_sweep_store_bit_identical_arrays_for_one_key(tmp_path):
     """Whatever OMP_NUM_THREADS and the number of workers, a key holds one set of numbers."""
     a = aobench("run", "mag9", "integrator", "--set", "controller.gain=0.4", "--frames", "200", "--store",

@@ -26,7 +26,7 @@ from .reconstructor import choose_modes, projector, reconstructor
 
 __all__ = ["Calibration", "calibrate", "cache_dir", "calibration_key"]
 
-CALIBRATION_VERSION = 2
+CALIBRATION_VERSION = 3  # 3: computed with CALIBRATION_THREADS
 CALIBRATION_THREADS = 1  # one optics, one calibration, whoever computes it (suite/threads.py)
 
 
