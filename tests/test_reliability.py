@@ -360,13 +360,15 @@ def test_a_planted_kernel_is_refused_and_the_kernel_folder_is_private(tmp_path, 
     monkeypatch.setattr(cpu_kernel, "library", functools.cache(cpu_kernel.library.__wrapped__))
     path = cpu_kernel.kernel_path(cpu_kernel.compiler(), 8, True, True)
     path.parent.mkdir(parents=True, mode=0o700)
-    path.write_bytes(b"\x7fELF planted")
+    path.write_bytes(b"\x7fELF planted")  # never loaded: refused before dlopen
     with pytest.raises(cpu_kernel.KernelUnavailable, match="refusing to load .*not the kernel this suite built"):
         cpu_kernel.library(8, True, True)
     path.unlink()
     cpu_kernel.library(8, True, True)  # built here, recorded, loaded
     assert path.parent.stat().st_mode & 0o077 == 0
-    path.write_bytes(path.read_bytes() + b"\x00")  # tampered with after the build
+    tampered = path.with_name("tampered.so")  # a new file moved over it: the loaded one stays mapped
+    tampered.write_bytes(path.read_bytes() + b"\x00")
+    os.replace(tampered, path)
     cpu_kernel.library.cache_clear()
     with pytest.raises(cpu_kernel.KernelUnavailable, match="refusing to load"):
         cpu_kernel.library(8, True, True)
