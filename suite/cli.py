@@ -74,12 +74,11 @@ def cmd_run(a):
                    overrides=overrides, settings=settings, frames=a.frames, device=a.device,
                    telemetry_every=a.telemetry_every, threads=a.threads)
     if a.no_store:
-        from suite.runner import check_length, run
+        from suite.runner import run
         from suite.threads import fixed_threads
         from suite.tuning import resolve_settings
-        spec.config()  # checks the spec's fields
+        spec.config()  # checks the spec, its settings and its length before calibration and tuning
         scenario = spec.load()
-        check_length(scenario, a.controller, a.frames)  # before calibration and tuning
         with fixed_threads(a.threads):
             settings = resolve_settings(scenario, a.controller, settings, a.device)
             _print(run(scenario, a.controller, seed=a.seed, frames=a.frames, device=a.device, progress=not a.json,

@@ -22,8 +22,6 @@ def require(cond: bool, key: str, msg: str):
         raise ConfigError(f"{key}: {msg}")
 
 
-
-
 @dataclass(frozen=True)
 class LayerConfig:
     fraction: float

@@ -300,7 +300,8 @@ class RunStore:
 
     def has(self, spec: RunSpec) -> bool:
         """Whether the store holds the complete run of ``spec``."""
-        return _damage(self.root / spec.key()) is None if (self.root / spec.key()).is_dir() else False
+        p = self.root / spec.key()
+        return p.is_dir() and _damage(p) is None
 
     def load(self, key: str) -> StoredRun:
         """The complete run ``key``, read whole under its shared lock (a run being replaced

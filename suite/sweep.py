@@ -17,6 +17,7 @@ import sys
 
 from tqdm.auto import tqdm
 
+from .config import SEED_LIMIT
 from .errors import AobenchError
 from .store import RunSpec, RunStore
 
@@ -36,7 +37,7 @@ def parse_seeds(text: str) -> list[int]:
         raise AobenchError(f"--seeds {text!r}: expected a range like 0-4 or a list like 0,3,7") from None
     if not out:
         raise AobenchError(f"--seeds {text!r}: no seeds")
-    if not all(0 <= s < 2 ** 63 for s in out):
+    if not all(0 <= s < SEED_LIMIT for s in out):
         raise AobenchError(f"--seeds {text!r}: seeds must be in [0, 2^63)")
     return sorted(set(out))
 
@@ -82,11 +83,10 @@ def _threads(jobs: int) -> int:
     return max(1, (os.cpu_count() or 1) // max(1, jobs))
 
 
-def tune_task(scenario, profile, overrides, controller, device, threads=1) -> str:
-    import torch
+def tune_task(scenario, profile, overrides, controller, device) -> str:
+    """One tuning in a worker (``suite.tuning`` fixes its threads)."""
     from scenarios import load_scenario
     from .tuning import tuned_value
-    torch.set_num_threads(threads)
     tuned_value(load_scenario(scenario, profile, list(overrides)), controller, device=device, progress=False)
     return f"{scenario}/{profile}/{controller}"
 
@@ -107,6 +107,10 @@ class SweepReport:
 
 
 _BLAS_THREADS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+class WorkerFailed(AobenchError):
+    """A task raised in its worker; the message is the worker's ``Type: message``."""
 
 
 class WorkerDied(AobenchError):
@@ -174,15 +178,16 @@ class _LocalPool:
                 fut, proc = self.running.pop(conn)
                 try:
                     ok, value = conn.recv()
-                except (EOFError, OSError):
-                    proc.join()
-                    ok, value = False, WorkerDied(f"the worker died (exit code {proc.exitcode}; killed, e.g. for memory?)")
+                except (EOFError, OSError):  # no answer: the process ended without one
+                    ok, value = False, None
                 conn.close()
                 proc.join()
                 if ok:
                     fut.set_result(value)
+                elif value is None:
+                    fut.set_exception(WorkerDied(f"the worker died (exit code {proc.exitcode}; killed, e.g. for memory?)"))
                 else:
-                    fut.set_exception(value if isinstance(value, Exception) else WorkerFailed(value))
+                    fut.set_exception(WorkerFailed(value))
                 if fut in wanted:
                     yield fut
 
@@ -195,10 +200,6 @@ class _LocalPool:
         self.running.clear()
         for k, v in self._saved.items():
             os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
-
-
-class WorkerFailed(AobenchError):
-    """A task raised in its worker; the message is the worker's ``Type: message``."""
 
 
 class _DaskPool:
@@ -273,7 +274,7 @@ def sweep(specs: list[RunSpec], store_root=None, jobs: int | None = None, backen
     threads = _threads(jobs) if backend == "local" or not address else 1
     pool = _LocalPool(jobs, threads) if backend == "local" else _DaskPool(jobs, address)
     try:
-        tunings = {pool.submit(tune_task, *t, threads, gpu=t[-1].startswith("cuda")): "tune " + "/".join(t[:2] + t[3:4])
+        tunings = {pool.submit(tune_task, *t, gpu=t[-1].startswith("cuda")): "tune " + "/".join(t[:2] + t[3:4])
                    for t in _tunings(todo)}
         if tunings:
             _drain(pool, tunings, "tuning", progress, lambda r: None, lambda label, msg: report.failed.append((label, msg)))
