@@ -8,23 +8,28 @@ SCENARIO ?= mag0
 FIGURES := fig2 fig3 fig4 fig5 fig6 fig7
 
 .PHONY: setup lock demo test test-slow bench bench-pets bench-oopao convergence clean figures tables regress \
-	update-reference paper $(FIGURES)
+	update-reference paper realtime fig8 $(FIGURES)
 
 # LOCK: pip constraints with every package's exact version (make lock LOCK=/dev/null re-resolves the ranges)
 LOCK ?= requirements.lock
+# the CPU build of torch: the +cpu version is never a CUDA wheel, wherever pip finds it (a local
+# wheel folder, the configured index), else PyTorch's CPU wheel index
+TORCH := torch==2.13.0+cpu
+TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
 
 $(VENV)/.installed: pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c $(LOCK) torch==2.13.0
-	$(PY) -m pip install -q -c $(LOCK) -e '.[test]'
+	$(PY) -m pip install -q '$(TORCH)' 2>/dev/null || $(PY) -m pip install -q --index-url $(TORCH_INDEX) '$(TORCH)'
+	@# PYTHONWARNINGS: setuptools' notice that every editable install prints
+	PYTHONWARNINGS=ignore $(PY) -m pip install -q -c $(LOCK) -e '.[test]'
 	touch $@
 
 setup: $(VENV)/.installed
 
 # the lock file from what .venv holds (after `make clean setup LOCK=/dev/null` for the newest versions)
 lock: setup
-	$(PY) -m pip freeze --exclude-editable | grep -v '^torch==' | sed '1i # Exact versions of every package `make setup` installs beside CPU torch 2.13.0 (pip constraints); make lock' > requirements.lock
+	$(PY) -m pip freeze --exclude-editable | grep -v '^torch==' | sed '1i # Exact versions of every package `make setup` installs beside $(TORCH) (pip constraints); make lock' > requirements.lock
 
 demo: setup
 	$(VENV)/bin/aobench demo $(SCENARIO) --profile $(PROFILE)
@@ -58,6 +63,14 @@ figures: setup
 
 tables: setup
 	$(VENV)/bin/aobench report tables --profile $(PROFILE)
+
+# real time: each controller at its measured speed (results/tables/PROFILE/realtime.csv), and
+# fig. 8, Strehl against compute speed-up (results/figures/PROFILE/fig8_strehl_vs_speedup.png)
+realtime: setup
+	$(VENV)/bin/aobench report realtime --profile $(PROFILE)
+
+fig8: setup
+	$(VENV)/bin/aobench report fig8 --profile $(PROFILE)
 
 regress: setup
 	$(VENV)/bin/aobench report regress --profile ci

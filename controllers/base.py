@@ -55,7 +55,8 @@ class Transition:
     """What a controller did at ``frame`` and what the loop measured next.
 
     command (B, n_act) m is the action of ``frame``; next_slopes (B, n_slopes) px are
-    the slopes of frame + 1.
+    the slopes the controller is handed next: of frame + 1, or, in real-time mode
+    (``suite/realtime.py``), of the frame it is free again, k + 1 frames later.
     """
 
     frame: int

@@ -1,12 +1,12 @@
 """Batched discrete algebraic Riccati equation by the structure-preserving doubling algorithm.
 
 Solves X = Aᵀ X A − Aᵀ X B (R + Bᵀ X B)⁻¹ Bᵀ X A + Q for a stack of small systems at
-once (one per KL mode and loop). Why not ``control.dare`` (scipy's QZ method) mode by
-mode: it is one Python call per mode, and it fails ("too far from generalized Schur
-form") on exactly the systems POL telemetry produces, AR(2) roots at the stability
-margin with process/noise variance ratios of 1e-4. Doubling (Chu et al. 2005) converges
-quadratically for stabilisable, detectable systems; ``tests/test_lqg.py`` checks it
-against ``control.dare``/``control.dlqe`` where those succeed, and against filterpy.
+once (one per KL mode and loop). Why not ``control.dare``/``dlqe`` mode by mode: one
+Python call per mode; for the 67 modes of ``ci`` it took 172 ms with scipy 1.17 and 49 ms
+with slycot 0.7.1 against 2.7 ms here (docs/DEPENDENCIES.md). Doubling (Chu et al. 2005)
+converges quadratically for stabilisable, detectable systems; ``tests/test_lqg.py`` checks
+it against ``control.dare``/``control.dlqe`` (an AR(2) root at the stability margin with a
+process/noise ratio of 1.3e-4 included) and against filterpy.
 """
 
 import numpy as np

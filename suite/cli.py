@@ -1,4 +1,4 @@
-"""The ``aobench`` command: scenarios, calibrate, run, runs, sweep, telemetry, tune, controllers, demo."""
+"""The ``aobench`` command: scenarios, calibrate, run, runs, sweep, report, compare, telemetry, tune, controllers, demo."""
 
 import argparse
 import json
@@ -65,15 +65,36 @@ def _split_set(items):
     return tuple(o for o in items if not o.startswith("controller.")), settings
 
 
+def _scenario_file(a):
+    """``run [SCENARIO] CONTROLLER [--scenario-file PATH]`` → (scenario name, controller, path or None)."""
+    if a.scenario_file is None:
+        if a.controller is None:
+            raise AobenchError("run: give a scenario and a controller (aobench run mag0 integrator), "
+                               "or --scenario-file PATH and a controller")
+        return a.scenario, a.controller, None
+    if a.controller is not None:
+        raise AobenchError(f"run: --scenario-file names the scenario; give only the controller, not {a.scenario!r} "
+                           f"and {a.controller!r}")
+    from pathlib import Path
+    path = Path(a.scenario_file)
+    if not path.is_file():
+        raise AobenchError(f"--scenario-file {path}: no such file")
+    return path.stem, a.scenario, str(path.resolve())
+
+
 def cmd_run(a):
     from scenarios import load_scenario
     from suite.store import RunSpec, RunStore
+    a.scenario, a.controller, path = _scenario_file(a)
     overrides, settings = _split_set(a.set)
-    seed = a.seed if a.seed is not None else load_scenario(a.scenario, a.profile, list(overrides)).protocol.seed
+    seed = a.seed if a.seed is not None else load_scenario(a.scenario, a.profile, list(overrides), path=path).protocol.seed
     spec = RunSpec(a.scenario, a.controller, a.profile, seed=seed,
                    overrides=overrides, settings=settings, frames=a.frames, device=a.device,
-                   telemetry_every=a.telemetry_every, threads=a.threads)
+                   telemetry_every=a.telemetry_every, threads=a.threads, scenario_file=path, **_realtime(a))
     if a.no_store:
+        if spec.realtime != "off":
+            raise AobenchError("--realtime runs go through the store (a measured latency is the stored ideal "
+                               "run's): leave out --no-store")
         from suite.runner import run
         from suite.threads import fixed_threads
         from suite.tuning import resolve_settings
@@ -86,6 +107,21 @@ def cmd_run(a):
         return
     stored = RunStore(a.store).get(spec, force=a.force, progress=not a.json)
     _print({**stored.summary, "reused": stored.reused, "run_folder": str(stored.path)}, a.json)
+
+
+def _realtime(a) -> dict:
+    """--realtime/--speedup/--latency-ms → RunSpec fields."""
+    return {"realtime": a.realtime, "compute_speedup": a.speedup, "latency_ms": a.latency_ms}
+
+
+def _add_realtime(sp) -> None:
+    from suite.realtime import REALTIME_MODES
+    sp.add_argument("--realtime", default="off", choices=REALTIME_MODES,
+                    help="off: compute takes no time (default); measured: a step costs the ideal run's p99 act() "
+                         "time; fixed: --latency-ms. A step of L s adds ceil(L/dt) - 1 frames of delay")
+    sp.add_argument("--speedup", type=float, default=1.0, metavar="X",
+                    help="real-time mode: the controller's computer is X times faster (default 1)")
+    sp.add_argument("--latency-ms", type=float, default=None, metavar="L", help="--realtime fixed: a step's time, ms")
 
 
 def cmd_runs(a):
@@ -108,7 +144,7 @@ def cmd_sweep(a):
     overrides, settings = _split_set(a.set)
     specs = expand(_names(a.scenarios, "--scenarios"), _names(a.controllers, "--controllers"), parse_seeds(a.seeds),
                    a.profile, overrides=overrides, settings=settings, frames=a.frames, device=a.device,
-                   telemetry_every=a.telemetry_every, threads=a.threads)
+                   telemetry_every=a.telemetry_every, threads=a.threads, **_realtime(a))
     rep = sweep(specs, a.store, jobs=a.jobs, backend=a.backend, address=a.address, force=a.force,
                 progress=not a.json)
     out = {"runs": len(specs), "computed": len(rep.done), "reused": len(rep.reused), "failed": rep.failed}
@@ -136,6 +172,14 @@ def cmd_report(a):
         from suite.report.tables import markdown_table
         print(markdown_table(t["strehl"]) + "\n\n" + markdown_table(t["claims"]))
         print(f"wrote {a.out or f'results/tables/{a.profile}'}/")
+    elif a.what in ("realtime", "fig8"):
+        from suite.report.realtime import draw_fig8, make_realtime_table
+        if a.what == "fig8":
+            print(f"wrote {draw_fig8(a.profile, a.out, store, a.jobs)}")
+        else:
+            from suite.report.tables import markdown_table
+            print(markdown_table(make_realtime_table(a.profile, a.out, store, a.jobs)))
+            print(f"wrote {a.out or f'results/tables/{a.profile}'}/realtime.csv")
     elif a.what in ("figures", *report.FIGURES):
         figs = list(report.FIGURES) if a.what == "figures" else [a.what]
         for p in report.make_figures(figs, a.profile, a.out, store, a.jobs):
@@ -153,6 +197,21 @@ def cmd_report(a):
     else:  # update-reference
         print(f"wrote the references in {report.update_reference(a.profile, a.reference, store, a.jobs)}/")
     return 0
+
+
+def cmd_compare(a):
+    from suite.report.comparison import compare_controllers, compare_runs, format_comparison
+    from suite.store import RunStore
+    from suite.sweep import parse_seeds
+    store = RunStore(a.store)
+    if a.runs:
+        if a.controllers:
+            raise AobenchError("compare: give controllers or --runs KEY ..., not both")
+        result = compare_runs(_names(a.runs), store)
+    else:
+        result = compare_controllers(_names(a.controllers, "compare: controllers"), _names(a.scenarios),
+                                     parse_seeds(a.seeds), a.profile, store, a.jobs, progress=not a.json)
+    _print(result, a.json, format_comparison)
 
 
 def cmd_telemetry(a):
@@ -185,7 +244,9 @@ def cmd_demo(a):
 
 def build_parser() -> argparse.ArgumentParser:
     from scenarios import DEFAULT_PROFILE, DEFAULT_SCENARIO
+    import suite
     p = argparse.ArgumentParser(prog="aobench", description="Adaptive-optics control benchmark suite")
+    p.add_argument("--version", action="version", version=f"aobench {suite.__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     def common(sp, scenario=True):
@@ -208,7 +269,12 @@ def build_parser() -> argparse.ArgumentParser:
                             ("tune", cmd_tune, "grid-search a controller's gain (cached)")):
         sp = sub.add_parser(name, help=hlp)
         common(sp)
-        sp.add_argument("controller", help="controller name (aobench controllers)")
+        if name == "run":
+            sp.add_argument("controller", nargs="?", default=None, help="controller name (aobench controllers)")
+            sp.add_argument("--scenario-file", default=None, metavar="PATH",
+                            help="a scenario TOML outside the registry: aobench run --scenario-file my.toml integrator")
+        else:
+            sp.add_argument("controller", help="controller name (aobench controllers)")
         sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a scenario key (plant.wfs.magnitude=9) or a controller "
                              "setting (controller.gain=0.4)")
@@ -223,6 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
                             help="MCAP arrays every N-th frame (0: no telemetry; default 1)")
             sp.add_argument("--threads", type=int, default=1, metavar="N",
                             help="torch threads of the run, part of its key (default 1)")
+            _add_realtime(sp)
         else:
             sp.add_argument("--force", action="store_true", help="re-tune, ignore the cache")
         sp.set_defaults(func=func)
@@ -250,6 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--store", default=None, help="run store folder (default $AOBENCH_STORE or results/store)")
     sp.add_argument("--telemetry-every", type=int, default=1, metavar="N")
     sp.add_argument("--threads", type=int, default=1, metavar="N", help="torch threads of each run (default 1)")
+    _add_realtime(sp)
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=cmd_sweep)
 
@@ -266,6 +334,17 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--skip", nargs="+", default=None, metavar="CONTROLLER",
                     help="regress-runs: leave these controllers' runs out")
     sp.set_defaults(func=cmd_report)
+
+    sp = sub.add_parser("compare", help="controllers (or stored runs) side by side, with paired differences")
+    sp.add_argument("controllers", nargs="*", help="two or more controllers; the first is the baseline")
+    sp.add_argument("--scenarios", nargs="+", default=[DEFAULT_SCENARIO], help="scenario names (default mag0)")
+    sp.add_argument("--seeds", default="0-2", help="0-4 or 0,3,7 (default 0-2)")
+    sp.add_argument("--profile", default=DEFAULT_PROFILE, help="ci | quick | paper (default ci)")
+    sp.add_argument("--runs", nargs="+", default=None, metavar="KEY", help="compare stored runs by key instead")
+    sp.add_argument("--store", default=None, help="run store folder (default $AOBENCH_STORE or results/store)")
+    sp.add_argument("--jobs", type=int, default=None, help="parallel runs for what is missing (default: all cores)")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_compare)
 
     sp = sub.add_parser("telemetry", help="summarise a run's MCAP telemetry file")
     sp.add_argument("file", help="telemetry.mcap (in a run folder: aobench runs)")

@@ -15,6 +15,7 @@ from .config import SEED_LIMIT, Scenario, to_dict
 from .errors import AobenchError
 from .metrics import find_instability, latency_summary, marechal_strehl, strehl_per_frame, voltage_reward
 from .plant import Plant
+from .realtime import ComputeSchedule
 from .settings import controller_settings, resolve
 
 __all__ = ["RunResult", "check_length", "run", "resolve_device"]
@@ -68,7 +69,7 @@ def _sync(device):
 def run(scenario: Scenario, controller: str, seed: int | None = None, frames: int | None = None,
         settings: dict | None = None, device: str = "cpu", batch: int = 1,
         shared_turbulence: bool = False, progress: bool = True, record_actuators=(),
-        telemetry=None) -> RunResult:
+        telemetry=None, realtime_delay_frames: int | None = None) -> RunResult:
     """Run ``controller`` on ``scenario``; frames = learning episodes + transient + evaluation.
 
     Parameters
@@ -80,6 +81,9 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     batch : independent loops stepped together (a list-valued setting gives one per loop).
     record_actuators : indices of actuators whose commands are kept every frame.
     telemetry : a :class:`suite.telemetry.TelemetryWriter` fed every frame (None: off).
+    realtime_delay_frames : real-time mode (``suite.realtime``): the extra frames k of delay a
+        step costs; the controller is called every k + 1 frames. None: the ideal loop (as
+        k = 0, bit for bit), and no real-time fields in the summary.
     """
     dev = resolve_device(device)
     proto = scenario.protocol
@@ -115,6 +119,9 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         contrast = ContrastAccumulator(imager, batch)
     episodes, prev = [], None
     diverged = np.full(batch, -1)  # first frame a loop's command was not finite
+    k = 0 if realtime_delay_frames is None or cls.zero_delay else int(realtime_delay_frames)  # the bound stays ideal
+    schedule = ComputeSchedule(k, torch.zeros(batch, calib.n_actuators, device=dev, dtype=plant.dtype))
+    called = np.zeros(total, dtype=bool)  # frames the controller was handed
     bar = tqdm(range(total), desc=f"{scenario.name}/{controller}", unit="frame", delay=2.0,
                disable=None if progress else True, leave=False)
     phases = {0: "learning" if learn else "transient", learn: "transient", start_eval: "evaluation"}
@@ -124,19 +131,25 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         w = plant.measure()
         dropped += plant.wfs.dropped  # lenslets without a slope this frame (below the flux floor)
         reward[:, t] = voltage_reward(w @ recon.T).cpu().numpy()
-        if prev is not None:
-            ctrl.observe(Transition(t - 1, prev[0], prev[1], w))
-        obs = Observation(t, w, plant.oracle if cls.privileged else None)
-        _sync(dev)
-        t0 = time.perf_counter()
-        v = ctrl.act(obs)
-        _sync(dev)
-        lat[t] = time.perf_counter() - t0
-        finite = torch.isfinite(v).all(dim=1)
-        if not bool(finite.all()):  # a diverged loop: open it (zero command), mark it unstable
-            lost = (~finite).cpu().numpy() & (diverged < 0)
-            diverged[lost] = t
-            v = torch.where(finite[:, None], v, torch.zeros_like(v))
+        lat[t] = np.nan  # a frame the controller is busy for has no act() time
+        if schedule.free(t):
+            called[t] = True
+            if prev is not None:
+                ctrl.observe(Transition(prev[2], prev[0], prev[1], w))
+            obs = Observation(t, w, plant.oracle if cls.privileged else None)
+            _sync(dev)
+            t0 = time.perf_counter()
+            v = ctrl.act(obs)
+            _sync(dev)
+            lat[t] = time.perf_counter() - t0
+            finite = torch.isfinite(v).all(dim=1)
+            if not bool(finite.all()):  # a diverged loop: open it (zero command), mark it unstable
+                lost = (~finite).cpu().numpy() & (diverged < 0)
+                diverged[lost] = t
+                v = torch.where(finite[:, None], v, torch.zeros_like(v))
+            schedule.issue(t, v)
+            prev = (w, v, t)
+        v = schedule.command(t)  # the command that lands now, else the one the DM holds
         (plant.apply_now if cls.zero_delay else plant.apply)(v)
         res[:, t] = plant.rms(plant.residual_opd()).cpu().numpy()
         ol[:, t] = plant.rms(plant.turbulence_opd()).cpu().numpy()
@@ -148,7 +161,6 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
             telemetry.frame(t, w.cpu().numpy(), v.cpu().numpy(), res[:, t],
                             strehl_per_frame(res[:, t], scenario.plant.science_wavelength_m), lat[t], reward[:, t],
                             plant.wfs.dropped.cpu().numpy())
-        prev = (w, v)
         if (t + 1) % proto.episode_frames == 0:
             ep = (t + 1) // proto.episode_frames - 1
             seg = res[:, t + 1 - proto.episode_frames: t + 1]
@@ -180,7 +192,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         "strehl_h": one([round(float(s), 5) for s in strehl]),
         "residual_rms_nm": one([round(float(r), 3) for r in rms_nm]),
         "open_loop_rms_nm": round(float(np.sqrt(np.mean(ol[:, start_eval:] ** 2)) * 1e9), 3),
-        **latency_summary(lat[start_eval:].tolist()),
+        **latency_summary(lat[start_eval:][called[start_eval:]].tolist()),
         "stable": one([bool(u < 0) for u in unstable]),
         "unstable_frame": one([int(u) if u >= 0 else None for u in unstable]),
         "settings": to_dict(cfg),
@@ -188,6 +200,9 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         "n_actuators": calib.n_actuators, "n_modes": calib.n_modes,
         "wfs_dropped_fraction": one([round(float(d) / (total * plant.wfs.n_valid), 6) for d in dropped.cpu()]),
     }
+    if realtime_delay_frames is not None:
+        summary["realtime_delay_frames"] = k
+        summary["realtime_called_fraction"] = round(float(called[start_eval:].mean()), 6)
     cmap = None
     if contrast is not None:
         cmap = contrast.contrast_map()

@@ -20,12 +20,13 @@ with ``aobench telemetry``). ``index.sqlite`` lists the runs and is
 re-synchronised with the folders on open.
 """
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 import contextlib
 import fcntl
 import functools
 import hashlib
 import json
+import math
 import os
 from pathlib import Path
 import re
@@ -68,7 +69,12 @@ class RunSpec:
     """One run: scenario (+ ``--set`` overrides), controller (+ setting overrides), seed.
 
     ``frames`` overrides the evaluation length; ``telemetry_every`` decimates the MCAP
-    array channels (0 switches telemetry off). ``threads``: the torch threads the run
+    array channels (0 switches telemetry off). ``scenario_file``: a scenario TOML outside
+    the registry (its name is ``scenario``, the file's stem); the key holds the resolved
+    scenario, not the path, so a copy of the file elsewhere is the same run. ``realtime``
+    (``suite.realtime``): "off" (ideal), "measured" (the step time is the p99 act() time of
+    the same run in ideal mode, which the store computes or reuses and whose key the
+    summary names) or "fixed" (``latency_ms``); both divided by ``compute_speedup``. ``threads``: the torch threads the run
     computes with, part of the key, because float sums in another order give other
     numbers: one key, one set of numbers, whoever computes it.
     """
@@ -83,10 +89,14 @@ class RunSpec:
     device: str = "cpu"
     telemetry_every: int = 1
     threads: int = 1
+    scenario_file: str | None = None
+    realtime: str = "off"
+    compute_speedup: float = 1.0
+    latency_ms: float | None = None
 
     def load(self):
         from scenarios import load_scenario
-        return load_scenario(self.scenario, self.profile, list(self.overrides))
+        return load_scenario(self.scenario, self.profile, list(self.overrides), path=self.scenario_file)
 
     def config(self) -> dict:
         """Everything the key hashes, JSON-ready; every field checked first (a bad spec is a
@@ -104,13 +114,31 @@ class RunSpec:
             raise AobenchError(f"--frames {self.frames}: must be > 0")
         if not 1 <= self.threads <= 1024:
             raise AobenchError(f"--threads {self.threads}: must be ≥ 1")
+        self.check_realtime()
         resolve_device(self.device)
         scenario = self.load()
         controller_settings(cls, scenario.controllers.get(cls.name, {}), dict(self.settings))
         check_length(scenario, self.controller, self.frames)
         return {"format": RUN_FORMAT, "code_version": code_version(), "controller_source": controller_source(cls),
-                "scenario": to_dict(scenario), **{k: v for k, v in asdict(self).items() if k != "scenario"},
+                "scenario": to_dict(scenario), **{k: v for k, v in asdict(self).items() if k not in ("scenario", "scenario_file")},
                 "scenario_name": self.scenario}
+
+    def check_realtime(self) -> None:
+        from .realtime import REALTIME_MODES
+        if self.realtime not in REALTIME_MODES:
+            raise AobenchError(f"--realtime {self.realtime!r}: valid choices: {', '.join(REALTIME_MODES)}")
+        if not (self.compute_speedup > 0 and math.isfinite(self.compute_speedup)):
+            raise AobenchError(f"--speedup {self.compute_speedup}: must be a finite number > 0")
+        if self.realtime == "fixed" and not (self.latency_ms is not None and 0 <= self.latency_ms < math.inf):
+            raise AobenchError("--realtime fixed needs --latency-ms L (a step's compute time, ms, ≥ 0)")
+        if self.realtime != "fixed" and self.latency_ms is not None:
+            raise AobenchError(f"--latency-ms applies to --realtime fixed only (this run: {self.realtime})")
+        if self.realtime == "off" and self.compute_speedup != 1.0:
+            raise AobenchError("--speedup applies to --realtime measured or fixed only")
+
+    def ideal(self) -> "RunSpec":
+        """The same run in ideal mode (compute takes no time)."""
+        return replace(self, realtime="off", compute_speedup=1.0, latency_ms=None)
 
     def key(self) -> str:
         return hashlib.sha256(json.dumps(self.config(), sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -371,15 +399,18 @@ class RunStore:
                                    metadata={"scenario": spec.scenario, "profile": spec.profile,
                                              "controller": spec.controller, "seed": spec.seed, "key": key,
                                              "every": spec.telemetry_every})
+        delay, timing = self._realtime_delay(spec, scenario, progress)
         try:
             with fixed_threads(spec.threads):
                 settings = resolve_settings(scenario, spec.controller, dict(spec.settings), spec.device)
                 r = run(scenario, spec.controller, seed=spec.seed, frames=spec.frames, settings=settings,
-                        device=spec.device, progress=progress, record_actuators=(actuator,), telemetry=tele)
+                        device=spec.device, progress=progress, record_actuators=(actuator,), telemetry=tele,
+                        realtime_delay_frames=delay)
         finally:
             if tele is not None:
                 tele.close()
-        summary = {**r.summary, "key": key, "code_version": config["code_version"], "recorded_actuator": actuator}
+        summary = {**r.summary, **timing, "key": key, "code_version": config["code_version"],
+                   "recorded_actuator": actuator}
         np.savez(tmp / "frames.npz", residual_rms_m=r.residual_rms_m, open_loop_rms_m=r.open_loop_rms_m,
                  reward=r.reward, latency_s=r.latency_s, command=r.commands.astype(np.float32),
                  recorded_actuator=np.array([actuator]))
@@ -388,6 +419,22 @@ class RunStore:
             np.save(tmp / "contrast.npy", r.contrast.astype(np.float32))
         (tmp / "config.json").write_text(json.dumps(config, indent=1, default=str))
         (tmp / "summary.json").write_text(json.dumps(summary, indent=1))  # written last
+
+    def _realtime_delay(self, spec: RunSpec, scenario, progress: bool) -> tuple[int | None, dict]:
+        """(k, summary fields) of a real-time run; (None, {}) in ideal mode. "measured" takes
+        the p99 act() time of the ideal run (computed here if the store lacks it)."""
+        from .realtime import delay_frames
+        if spec.realtime == "off":
+            return None, {}
+        fields = {"realtime": spec.realtime, "compute_speedup": spec.compute_speedup}
+        if spec.realtime == "fixed":
+            latency_ms = float(spec.latency_ms)
+        else:
+            ideal = self.get(spec.ideal(), progress=progress)
+            latency_ms = float(ideal.summary["latency_ms_p99"])
+            fields["realtime_ideal_key"] = ideal.key
+        fields["realtime_latency_ms"] = latency_ms
+        return delay_frames(latency_ms / 1e3, scenario.plant.frame_rate_hz, spec.compute_speedup), fields
 
     def _publish(self, tmp: Path, key: str) -> None:
         """Put the run in place (under the run's exclusive lock, so no reader sees the swap)."""

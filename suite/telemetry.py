@@ -1,52 +1,87 @@
-"""Per-run telemetry in MCAP (JSON-schema channels that Foxglove and the ``mcap`` CLI open).
+"""Per-run telemetry in MCAP, plottable in Foxglove and readable by the ``mcap`` tools.
 
 Channels (docs/TELEMETRY.md):
 
-``/wfs/slopes``   aobench.Array   slopes (B, n_slopes) px, every ``every``-th frame
-``/dm/command``   aobench.Array   DM command (B, n_act) m, every ``every``-th frame
-``/loop/metrics`` aobench.Metrics residual rms (nm), H-band Strehl, latency (ms), reward (m²), every frame
-``/loop/events``  aobench.Event   phase changes and episode ends
+``/wfs/slopes``   aobench.Array   (protobuf) slopes (B, n_slopes) px, every ``every``-th frame
+``/dm/command``   aobench.Array   (protobuf) DM command (B, n_act) m, every ``every``-th frame
+``/loop/metrics`` aobench.Metrics (JSON) residual rms (nm), H-band Strehl, latency (ms), reward (m²), every frame
+``/loop/events``  aobench.Event   (JSON) phase changes and episode ends
 
-Arrays are little-endian float32 bytes in base64 with their shape, so a read gives back
-exactly what was written. Log time = frame / frame rate (ns).
+Arrays are protobuf messages with ``repeated float data`` (row-major, with their shape), so a
+viewer plots any element over time (``/dm/command.data[12]``) and a read gives back exactly
+what was written; files of format 1 (JSON with base64 bytes) still read. Each schema is
+written once. Log time = the run's wall-clock start + frame / frame rate (ns); the start is
+also in the metadata.
 """
 
 import base64
+import datetime
 import functools
 import json
+import time
 from pathlib import Path
 
 import numpy as np
 
 from .errors import AobenchError
 
-__all__ = ["TelemetryWriter", "read_telemetry", "telemetry_summary", "TOPICS"]
+__all__ = ["TelemetryWriter", "read_telemetry", "telemetry_summary", "TOPICS", "FORMAT"]
 
-_ARRAY = {"title": "aobench.Array", "type": "object", "properties": {
-    "frame": {"type": "integer", "description": "loop frame index"},
-    "unit": {"type": "string"},
-    "dtype": {"type": "string", "const": "<f4"},
-    "shape": {"type": "array", "items": {"type": "integer"}, "description": "(B, n): loops × values"},
-    "data": {"type": "string", "contentEncoding": "base64", "description": "row-major little-endian float32"}}}
+#: 2: protobuf arrays and a wall-clock start; 1: JSON arrays of base64 float32 bytes
+FORMAT = 2
+
 _METRICS = {"title": "aobench.Metrics", "type": "object", "properties": {
     "frame": {"type": "integer"},
     "residual_rms_nm": {"type": "array", "items": {"type": "number"}, "description": "per loop, nm"},
     "strehl_h": {"type": "array", "items": {"type": "number"}, "description": "per loop, Maréchal"},
     "latency_ms": {"type": "number", "description": "controller act() time, ms"},
-    "reward": {"type": "array", "items": {"type": "number"}, "description": "per loop, −‖C·w‖², m²"}}}
+    "reward": {"type": "array", "items": {"type": "number"}, "description": "per loop, −‖C·w‖², m²"},
+    "dropped_lenslets": {"type": "array", "items": {"type": "integer"},
+                         "description": "per loop, lenslets below the WFS flux floor"}}}
 _EVENT = {"title": "aobench.Event", "type": "object", "properties": {
     "frame": {"type": "integer"},
     "kind": {"type": "string", "description": "phase | episode_end"},
     "name": {"type": "string", "description": "learning | transient | evaluation, or the episode index"},
     "fields": {"type": "object", "description": "episode statistics (Strehl, reward, training loss, ...)"}}}
 
-TOPICS = {"/wfs/slopes": _ARRAY, "/dm/command": _ARRAY, "/loop/metrics": _METRICS, "/loop/events": _EVENT}
+#: topic → schema name
+TOPICS = {"/wfs/slopes": "aobench.Array", "/dm/command": "aobench.Array", "/loop/metrics": "aobench.Metrics",
+          "/loop/events": "aobench.Event"}
 
 
-def _array_message(frame: int, a: np.ndarray, unit: str) -> dict:
-    a = np.ascontiguousarray(a, dtype="<f4")
-    return {"frame": frame, "unit": unit, "dtype": "<f4", "shape": list(a.shape),
-            "data": base64.b64encode(a.tobytes()).decode()}
+@functools.cache
+def _array_type():
+    """The ``aobench.Array`` protobuf class and its FileDescriptorSet bytes (the MCAP schema):
+    ``int64 frame = 1; string unit = 2; repeated uint32 shape = 3; repeated float data = 4``."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    f = descriptor_pb2.FieldDescriptorProto
+    proto = descriptor_pb2.FileDescriptorProto(name="aobench/array.proto", package="aobench", syntax="proto3")
+    msg = proto.message_type.add(name="Array")
+    for number, (name, kind, label) in enumerate((("frame", f.TYPE_INT64, f.LABEL_OPTIONAL),
+                                                  ("unit", f.TYPE_STRING, f.LABEL_OPTIONAL),
+                                                  ("shape", f.TYPE_UINT32, f.LABEL_REPEATED),
+                                                  ("data", f.TYPE_FLOAT, f.LABEL_REPEATED)), start=1):
+        msg.field.add(name=name, number=number, type=kind, label=label)
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(proto)
+    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("aobench.Array"))
+    return cls, descriptor_pb2.FileDescriptorSet(file=[proto]).SerializeToString()
+
+
+def _array_message(frame: int, a: np.ndarray, unit: str) -> bytes:
+    a = np.asarray(a, dtype=np.float32)
+    msg = _array_type()[0](frame=frame, unit=unit, shape=list(a.shape))
+    msg.data.extend(a.ravel().tolist())
+    return msg.SerializeToString()
+
+
+def _read_array(encoding: str, data: bytes) -> tuple[int, np.ndarray]:
+    """(frame, array) of an ``aobench.Array`` message of either format."""
+    if encoding == "protobuf":
+        msg = _array_type()[0].FromString(data)
+        return int(msg.frame), np.asarray(msg.data, dtype=np.float32).reshape(tuple(msg.shape))
+    msg = json.loads(data)  # format 1
+    return msg["frame"], np.frombuffer(base64.b64decode(msg["data"]), dtype=msg["dtype"]).reshape(msg["shape"])
 
 
 class TelemetryWriter:
@@ -57,31 +92,37 @@ class TelemetryWriter:
         if every < 1:
             raise AobenchError(f"telemetry every = {every}: must be ≥ 1 (or switch telemetry off)")
         self.path, self.every, self.dt_ns = Path(path), every, 1e9 / frame_rate_hz
+        self.start_ns = time.time_ns()
         self._file = open(self.path, "wb")
         self._w = Writer(self._file)
         self._w.start(profile="", library="aobench")
-        self._channels = {}
-        for topic, schema in TOPICS.items():
-            sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
-            self._channels[topic] = self._w.register_channel(topic, "json", sid)
+        schemas = {"aobench.Array": self._w.register_schema("aobench.Array", "protobuf", _array_type()[1])}
+        for schema in (_METRICS, _EVENT):
+            schemas[schema["title"]] = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+        self._channels = {topic: self._w.register_channel(topic, "protobuf" if name == "aobench.Array" else "json",
+                                                          schemas[name]) for topic, name in TOPICS.items()}
         self._seq = 0
-        if metadata:
-            self._w.add_metadata("aobench", {k: json.dumps(v) for k, v in metadata.items()})
+        start = datetime.datetime.fromtimestamp(self.start_ns / 1e9, datetime.timezone.utc)
+        meta = {**(metadata or {}), "telemetry_format": FORMAT, "start_ns": self.start_ns,
+                "start_utc": start.isoformat(timespec="milliseconds")}
+        self._w.add_metadata("aobench", {k: json.dumps(v) for k, v in meta.items()})
 
-    def _log(self, topic: str, frame: int, msg: dict) -> None:
-        t = int(round(frame * self.dt_ns))
+    def _log(self, topic: str, frame: int, msg) -> None:
+        t = self.start_ns + int(round(frame * self.dt_ns))
         self._seq += 1
-        self._w.add_message(self._channels[topic], t, json.dumps(msg).encode(), t, self._seq)
+        data = msg if isinstance(msg, bytes) else json.dumps(msg).encode()
+        self._w.add_message(self._channels[topic], t, data, t, self._seq)
 
     def frame(self, frame: int, slopes, command, residual_rms_m, strehl_h, latency_s: float, reward,
               dropped_lenslets=None) -> None:
-        """One loop frame: slopes (B, n_slopes) px, command (B, n_act) m, per-loop metrics (B,);
+        """One loop frame: slopes (B, n_slopes) px, command (B, n_act) m, per-loop metrics (B,),
+        ``latency_s`` NaN on a frame the controller was not called (real-time mode: null);
         ``dropped_lenslets`` (B,): lenslets below the WFS's flux floor, without a slope this frame."""
         if frame % self.every == 0:
             self._log("/wfs/slopes", frame, _array_message(frame, slopes, "px"))
             self._log("/dm/command", frame, _array_message(frame, command, "m"))
         msg = {"frame": frame, "residual_rms_nm": [float(x) * 1e9 for x in residual_rms_m],
-               "strehl_h": [float(x) for x in strehl_h], "latency_ms": float(latency_s) * 1e3,
+               "strehl_h": [float(x) for x in strehl_h], "latency_ms": float(latency_s) * 1e3 if np.isfinite(latency_s) else None,
                "reward": [float(x) for x in reward]}
         if dropped_lenslets is not None:
             msg["dropped_lenslets"] = [int(x) for x in dropped_lenslets]
@@ -136,15 +177,14 @@ def read_telemetry(path) -> dict:
     metrics, events = [], []
     with f:
         for _, channel, message in reader.iter_messages():
-            msg = json.loads(message.data)
             if channel.topic in arrays:
-                raw = np.frombuffer(base64.b64decode(msg["data"]), dtype=msg["dtype"]).reshape(msg["shape"])
-                arrays[channel.topic][0].append(msg["frame"])
+                frame, raw = _read_array(channel.message_encoding, message.data)
+                arrays[channel.topic][0].append(frame)
                 arrays[channel.topic][1].append(raw)
             elif channel.topic == "/loop/metrics":
-                metrics.append(msg)
+                metrics.append(json.loads(message.data))
             elif channel.topic == "/loop/events":
-                events.append(msg)
+                events.append(json.loads(message.data))
         f.seek(0)
         meta = {}
         for record in reader.iter_metadata():
@@ -174,7 +214,8 @@ def telemetry_summary(path) -> dict:
         raise AobenchError(f"{path}: not an aobench telemetry file (no summary or no aobench metadata)")
     counts = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
     out = {"file": str(path), "size_mb": round(Path(path).stat().st_size / 1e6, 3), "channels": counts,
-           **{k: t["metadata"].get(k) for k in ("scenario", "profile", "controller", "seed")}}
+           **{k: t["metadata"].get(k) for k in ("scenario", "profile", "controller", "seed")},
+           "telemetry_format": t["metadata"].get("telemetry_format", 1), "start_utc": t["metadata"].get("start_utc")}
     if len(t["metrics_frame"]):
         out["frames"] = [int(t["metrics_frame"][0]), int(t["metrics_frame"][-1])]
         out["array_every"] = int(t["metadata"].get("every", 1))

@@ -10,17 +10,25 @@ import contextlib
 
 import torch
 
-__all__ = ["fixed_threads"]
+__all__ = ["fixed_threads", "torch_threads"]
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """torch computes with ``n`` threads inside the block (cheap: for every env step)."""
+    before = torch.get_num_threads()
+    if before != n:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if before != n:
+            torch.set_num_threads(before)
 
 
 @contextlib.contextmanager
 def fixed_threads(n: int):
     """torch and the BLAS libraries compute with ``n`` threads inside the block."""
     from threadpoolctl import threadpool_limits
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        with threadpool_limits(limits=n):
-            yield
-    finally:
-        torch.set_num_threads(before)
+    with torch_threads(n), threadpool_limits(limits=n):
+        yield

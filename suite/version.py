@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 #: the files and folders (relative to the project root) whose code makes a run's numbers
 RUN_SOURCES = ("suite/optics", "suite/calibration", "suite/config.py", "suite/settings.py", "suite/plant.py",
-               "suite/runner.py", "suite/metrics.py", "suite/contrast.py", "suite/tuning.py", "suite/threads.py",
+               "suite/runner.py", "suite/metrics.py", "suite/contrast.py", "suite/tuning.py", "suite/threads.py", "suite/realtime.py",
                "controllers", "scenarios/__init__.py")
 _SUFFIXES = (".py", ".cpp")  # the PETS kernel's C++ source is part of its numbers
 

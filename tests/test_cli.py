@@ -63,3 +63,55 @@ def test_bad_scenario_file(tmp_path):
         load_scenario("bad", "ci", path=f)
     with pytest.raises(UnknownNameError):
         load_scenario("nope", "ci")
+
+
+def test_version_and_python_dash_m_suite():
+    import suite
+    for cmd in ([sys.executable, "-m", "suite", "--version"], [sys.executable, "-m", "suite.cli", "--version"]):
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        assert r.returncode == 0 and r.stdout.strip() == f"aobench {suite.__version__}"
+    from importlib import metadata
+    assert suite.__version__ == metadata.version("aobench")
+
+
+def test_run_a_scenario_file_outside_the_registry(tmp_path):
+    site = tmp_path / "windy-site.toml"
+    site.write_text('description = "r0 of 8 cm"\n[plant.atmosphere]\nr0_m = 0.08\n')
+    base = ("--frames", "30", "--set", "controller.gain=0.4", "--json", "--store", str(tmp_path / "store"))
+    r = aobench("run", "--scenario-file", str(site), "integrator", *base)
+    assert r.returncode == 0, r.stderr
+    out, ref = json.loads(r.stdout), json.loads(aobench("run", "mag0", "integrator", *base).stdout)
+    assert out["scenario"] == "windy-site" and out["open_loop_rms_nm"] > 1.5 * ref["open_loop_rms_nm"]  # r0^(-5/6)
+    copy = tmp_path / "elsewhere" / "windy-site.toml"
+    copy.parent.mkdir()
+    copy.write_text(site.read_text())
+    again = json.loads(aobench("run", "--scenario-file", str(copy), "integrator", *base).stdout)
+    assert again["reused"] and again["key"] == out["key"]  # the key holds the scenario, not the path
+    for args, message in ((("run", "--scenario-file", str(tmp_path / "no.toml"), "integrator"), "no such file"),
+                          (("run", "--scenario-file", str(site), "mag0", "integrator"), "give only the controller"),
+                          (("run", "mag0"), "give a scenario and a controller")):
+        r = aobench(*args)
+        assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_compare_prints_paired_differences_and_checks_its_arguments(tmp_path):
+    store = ("--store", str(tmp_path / "store"))
+    r = aobench("compare", "integrator", "theoretical", "--seeds", "0-1", "--json", *store)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert [row["controller"] for row in out["rows"]] == ["integrator", "theoretical"]
+    (d,) = out["differences"]
+    strehl = {row["controller"]: row["strehl_h"] for row in out["rows"]}
+    assert d["n"] == 2 and d["few_seeds"] and abs(d["delta_strehl_mean"] - (strehl["theoretical"] - strehl["integrator"])) < 1e-12
+    assert d["delta_strehl_lo"] <= d["delta_strehl_mean"] <= d["delta_strehl_hi"]
+    assert d["verdict"] == "better"  # no delay, no noise: the bound
+    text = aobench("compare", "integrator", "theoretical", "--seeds", "0-1", *store).stdout
+    assert "theoretical − integrator" in text and "a rough interval" in text
+    keys = [row["key"] for row in json.loads(aobench("runs", "--json", *store).stdout)][:2]
+    r = aobench("compare", "--runs", *keys, "--json", *store)
+    assert r.returncode == 0 and len(json.loads(r.stdout)["rows"]) == 2
+    for args, message in ((("compare", "integrator"), "two or more controllers"),
+                          (("compare", "integrator", "pid"), "unknown controller 'pid'"),
+                          (("compare", "integrator", "lqg", "--runs", "abc"), "not both")):
+        r = aobench(*args, *store)
+        assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1

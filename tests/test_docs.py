@@ -33,3 +33,35 @@ def test_every_setting_is_documented_with_its_default(name):
     for key, value in defaults(cls).items():
         assert key in rows, f"docs/CONTROLLERS.md: no row for {name}.{key}"
         assert tomllib.loads(f"v = {rows[key]}")["v"] == pytest.approx(value), f"{name}.{key}: {rows[key]} ≠ {value}"
+
+
+def _aobench_lines(text: str) -> list[str]:
+    """Every ``aobench …`` command of a markdown text: lines of code blocks and inline code."""
+    lines = []
+    for block in re.findall(r"```(?:bash|sh|console)?\n(.*?)```", text, flags=re.S):
+        lines += [ln.split(" #")[0].strip().lstrip("$ ") for ln in block.replace("\\\n", " ").splitlines()]
+    lines += re.findall(r"`(aobench [^`]+)`", text)
+    return [ln for ln in lines if ln.startswith("aobench ")]
+
+
+@pytest.mark.parametrize("doc", ["README.md", "docs/RUNS.md", "docs/TELEMETRY.md", "docs/REPORTING.md",
+                                 "docs/ADDING_A_CONTROLLER.md"])
+def test_every_aobench_command_line_in_the_docs_parses(doc):
+    import shlex
+    from suite.cli import build_parser
+    lines = _aobench_lines((Path(__file__).resolve().parent.parent / doc).read_text())
+    if doc == "README.md":
+        assert len(lines) >= 5
+    parser = build_parser()
+    for line in lines:
+        synopsis = re.sub(r"[\[\]]", "", line.replace("...", "").replace("…", ""))  # [--opt X]: an optional part
+        synopsis = re.sub(r"\b[A-Z]\b", "1", synopsis)  # N, K, P: a placeholder value
+        synopsis = re.sub(r"(\S+?)\|\S+", r"\1", synopsis)  # cpu|cuda: the first choice
+        words = [w for w in shlex.split(synopsis) if w not in ("|", "head")]
+        if len(words) == 2:  # `aobench run` in a sentence names a command
+            assert words[1] in parser._subparsers._group_actions[0].choices, f"{doc}: `{line}`: no such command"
+            continue
+        try:
+            parser.parse_args(words[1:])
+        except SystemExit:
+            pytest.fail(f"{doc}: `{line}` does not parse with aobench's argument parser")

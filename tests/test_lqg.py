@@ -115,9 +115,12 @@ def test_delayed_lq_law_is_the_d_step_prediction_for_small_weight(delay):
 
 
 def test_kalman_gain_of_a_nearly_unit_root_mode_is_finite():
-    # AR(2) root at the stability margin with q/r = 1e-4: scipy's QZ DARE fails here
+    # AR(2) root at the stability margin with q/r = 1.3e-4, as POL telemetry at low flux gives
     model = AR2Model(np.array([[1.89615463, -0.89625748]]), np.array([1.3e-4]), np.array([1.0]))
     gain, prior = kalman_filter_gain(model)
+    _, p_ref, _ = control.dlqe(transition_matrix(model.a)[0], np.array([[1.0], [0.0]]), np.array([[1.0, 0.0]]),
+                               [[1.3e-4]], [[1.0]])
+    np.testing.assert_allclose(prior[0], p_ref, rtol=1e-10)
     assert np.isfinite(gain).all() and 0 < gain[0, 0] < 1
     # the filter Riccati equation holds at the solution
     a, h = transition_matrix(model.a)[0], np.array([[1.0, 0.0]])

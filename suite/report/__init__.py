@@ -2,7 +2,9 @@
 
 ``plan`` says which runs each product needs, ``tables`` and ``figures`` draw them from the
 run store, ``regress`` compares tables with ``results/reference/<profile>/``;
-``regress-runs`` only computes the regression's runs (CI starts PETS's beside the tests).
+``regress-runs`` only computes the regression's runs (CI starts PETS's beside the tests);
+``realtime`` (the real-time table) and ``fig8`` (Strehl against compute speed-up) are
+``suite/report/realtime.py``.
 """
 
 from pathlib import Path
@@ -16,7 +18,7 @@ from .tables import TABLES, build_tables, read_table, write_tables
 
 __all__ = ["make_figures", "make_tables", "regress", "regress_runs", "update_reference", "read_tables", "PRODUCTS"]
 
-PRODUCTS = ("tables", "figures", *FIGURES, "regress", "regress-runs", "update-reference")
+PRODUCTS = ("tables", "figures", *FIGURES, "fig8", "realtime", "regress", "regress-runs", "update-reference")
 
 
 def make_figures(figures, profile: str, out_dir=None, store=None, jobs=None, progress=True) -> list[Path]:

@@ -1,5 +1,7 @@
 """Which runs the tables and each figure need, per profile (seed 0 draws the curves and maps)."""
 
+import sys
+
 from ..store import RunSpec, RunStore
 from ..sweep import sweep
 
@@ -60,7 +62,7 @@ def ensure(specs: list[RunSpec], store: RunStore, jobs=None, progress=True) -> d
     """Run what is missing (a parallel sweep), then {(scenario, controller): [StoredRun]}."""
     report = sweep(specs, store.root, jobs=jobs, progress=progress)
     for label, msg in report.failed:
-        print(f"aobench: run failed, left out of the report: {label}: {msg}")
+        print(f"aobench: run failed, left out of the report: {label}: {msg}", file=sys.stderr)
     out = {}
     for sp in specs:
         if store.has(sp):

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..contrast import CONTRAST_BANDS
 
-__all__ = ["build_tables", "write_tables", "read_table", "markdown_table", "check_claims", "bootstrap_interval",
+__all__ = ["build_tables", "write_tables", "read_table", "csv_text", "markdown_table", "check_claims", "bootstrap_interval",
            "integrator_episode_reward", "frames_to_pass", "frames_to_converge"]
 
 TABLES = ("strehl", "learning", "latency", "contrast")
@@ -124,7 +124,7 @@ def _median_or_none(values):
     return int(np.median(values))
 
 
-def _csv(rows: list[dict]) -> str:
+def csv_text(rows: list[dict]) -> str:
     if not rows:
         return ""
     buf = io.StringIO()
@@ -158,7 +158,7 @@ def write_tables(tables: dict, out_dir, profile: str, command: str) -> list[Path
     claims = check_claims(tables)
     for name, rows in {**tables, "claims": claims}.items():
         p = out / f"{name}.csv"
-        p.write_text(_csv(rows))
+        p.write_text(csv_text(rows))
         paths.append(p)
     md = [f"# Result tables, `{profile}` profile", "", f"Made by `{command}` from the run store.", ""]
     for name, rows in {**tables, "claims": claims}.items():

@@ -1,5 +1,6 @@
-"""``make bench``: plant frames per second at paper size, per-stage split, KL timing, and
-the per-step latency of the classical controllers (the integrator is the baseline).
+"""``make bench``: plant frames per second at paper size, per-stage split, KL timing, the
+per-step latency of the classical controllers (the integrator is the baseline), and the
+gymnasium env's steps per second (one thread, the default, against torch's default threads).
 
 Prints tables; every number is measured in this run. CUDA rows appear when a
 device is available.
@@ -16,7 +17,7 @@ from scenarios import load_scenario
 from ..calibration import calibrate
 from ..plant import Plant
 
-__all__ = ["bench_plant", "bench_controller", "main"]
+__all__ = ["bench_plant", "bench_controller", "bench_env", "main"]
 
 
 def _time(fn, device, repeat, trials=5):
@@ -141,17 +142,36 @@ def bench_controller(name: str, profile: str, device: str, identification: int =
     return out
 
 
+def bench_env(profile: str, threads: int | None, num_envs: int = 1, steps: int = 50) -> float:
+    """Env steps per second (loop-steps for ``num_envs`` > 1) of ``aobench`` ids with zero
+    actions; ``threads`` None = torch's default thread count."""
+    import gymnasium as gym
+    from ..gym_registration import ENV_IDS
+    threads = threads or torch.get_num_threads()
+    if num_envs == 1:
+        env = gym.make(ENV_IDS[profile], scenario="mag9", threads=threads)
+    else:
+        env = gym.make_vec(ENV_IDS[profile], num_envs=num_envs, vectorization_mode="vector_entry_point",
+                           scenario="mag9", threads=threads)
+    env.reset(seed=0)
+    zero = np.zeros(env.action_space.shape, dtype=np.float32)
+    per_step = _time(lambda: env.step(zero), torch.device("cpu"), steps)
+    return num_envs / per_step
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--profile", default="paper")
     ap.add_argument("--frames", type=int, default=100)
-    ap.add_argument("--only", choices=["plant", "controllers"], help="run one part")
+    ap.add_argument("--only", choices=["plant", "controllers", "env"], help="run one part")
     a = ap.parse_args(argv)
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     print(f"host: {host()}")
-    if a.only != "controllers":
+    if a.only in (None, "plant"):
         _plant_tables(a, devices)
-    if a.only != "plant":
+    if a.only in (None, "env"):
+        _env_table(a)
+    if a.only in (None, "controllers"):
         print(f"\ncontroller act() latency per step at {a.profile} size (mag9; after identification)")
         head = f"{'device':6s} {'controller':11s} {'p50 ms':>8s} {'p99 ms':>8s}  one-off cost"
         print(head)
@@ -161,6 +181,17 @@ def main(argv=None):
                 r = bench_controller(name, a.profile, dev)
                 extra = f"{r['one_off'][0]} {r['one_off'][1]:.2f} s" if r["one_off"] else ""
                 print(f"{dev:6s} {name:11s} {1e3 * r['p50']:8.3f} {1e3 * r['p99']:8.3f}  {extra}")
+
+
+def _env_table(a):
+    default = torch.get_num_threads()
+    print(f"\ngymnasium env steps/s, mag9, zero actions (median of 5 blocks of 50 steps; torch default: {default} threads)")
+    head = f"{'profile':7s} {'envs':>4s} {'1 thread':>9s} {f'{default} threads':>11s}"
+    print(head)
+    print("-" * len(head))
+    for profile in dict.fromkeys(("ci", a.profile)):
+        for n in (1, 8):
+            print(f"{profile:7s} {n:4d} {bench_env(profile, 1, n):9.1f} {bench_env(profile, None, n):11.1f}")
 
 
 def _plant_tables(a, devices):
