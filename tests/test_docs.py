@@ -58,6 +58,11 @@ def test_every_aobench_command_line_in_the_docs_parses(doc):
         synopsis = re.sub(r"\b[A-Z]\b", "1", synopsis)  # N, K, P: a placeholder value
         synopsis = re.sub(r"(\S+?)\|\S+", r"\1", synopsis)  # cpu|cuda: the first choice
         words = [w for w in shlex.split(synopsis) if w not in ("|", "head")]
+        if words[1:] == ["--version"]:
+            with pytest.raises(SystemExit) as exit_:
+                parser.parse_args(["--version"])
+            assert exit_.value.code == 0
+            continue
         if len(words) == 2:  # `aobench run` in a sentence names a command
             assert words[1] in parser._subparsers._group_actions[0].choices, f"{doc}: `{line}`: no such command"
             continue

@@ -9,18 +9,19 @@ import pytest
 from suite.report import read_tables
 from suite.report.figures import FIGURE_FILES, draw
 from suite.report.regress import compare, format_diff
-from suite.report.tables import (bootstrap_interval, build_tables, check_claims, frames_to_converge,
-                                 frames_to_pass, write_tables)
+from suite.report.statistics import mean_interval
+from suite.report.tables import _paired, build_tables, check_claims, frames_to_converge, frames_to_pass, write_tables
 from suite.store import RunSpec, RunStore
 
 REFERENCE = Path(__file__).resolve().parent.parent / "results" / "reference" / "ci"
 
 
-def test_bootstrap_interval_brackets_the_mean():
+def test_the_mean_interval_brackets_the_mean_like_a_t_interval():
     v = np.random.default_rng(1).normal(0.8, 0.01, 20)
-    lo, hi = bootstrap_interval(v)
-    assert lo < v.mean() < hi and hi - lo == pytest.approx(2 * 1.96 * v.std(ddof=1) / np.sqrt(20), rel=0.3)
-    assert bootstrap_interval([0.5]) == (0.5, 0.5)
+    st = mean_interval(v)
+    assert st["lo"] < v.mean() < st["hi"] and st["method"] == "BCa" and not st["few_seeds"]
+    assert st["hi"] - st["lo"] == pytest.approx(2 * 2.09 * v.std(ddof=1) / np.sqrt(20), rel=0.3)  # t(19)
+    assert mean_interval([0.5])["lo"] is None  # a single seed has no interval
 
 
 def test_frames_to_pass_and_to_converge():
@@ -30,17 +31,35 @@ def test_frames_to_pass_and_to_converge():
     assert frames_to_converge(curve[:3]) is None  # only the last episode itself is "converged"
 
 
+class _Run:
+    def __init__(self, seed, strehl):
+        self.summary = {"seed": seed, "strehl_h": strehl}
+
+
+MEANS = (("integrator", 0.80), ("lqg", 0.82), ("eof", 0.83), ("pets", 0.5), ("theoretical", 0.86))
+SCENARIOS = ("mag0", "mag9", "mag10", "mag0-mr28")
+
+
+def _paired_rows(means=MEANS, noise=0.004):
+    """The paired table of 3 seeds per controller: seed k adds the same 0.01·k to every
+    controller (shared turbulence) plus its own ±noise."""
+    wiggle = np.array([[1, -1, 0], [0, 1, -1], [-1, 0, 1], [1, 0, -1], [0, -1, 1]]) * noise
+    runs = {(s, c): [_Run(k, m + 0.01 * k + wiggle[i, k]) for k in range(3)]
+            for s in SCENARIOS for i, (c, m) in enumerate(means)}
+    return _paired(runs)
+
+
 def _tables():
     strehl = [{"scenario": s, "controller": c, "seeds": 3, "strehl_mean": m, "strehl_lo": m - 0.005,
-               "strehl_hi": m + 0.005, "stable_fraction": 1.0, "reward_per_frame_um2": -1.0}
-              for s in ("mag0", "mag9", "mag10", "mag0-mr28")
-              for c, m in (("integrator", 0.80), ("lqg", 0.82), ("eof", 0.83), ("pets", 0.5), ("theoretical", 0.86))]
+               "strehl_hi": m + 0.005, "interval": "rough (n < 5)", "stable_fraction": 1.0,
+               "reward_per_frame_um2": -1.0}
+              for s in SCENARIOS for c, m in MEANS]
     contrast = [{"scenario": "mag0", "controller": "integrator", "seeds": 3, "contrast_2_5": 1e-3,
                  "contrast_5_8": 5e-4, "contrast_8_11": 4e-4, "contrast_12_15": 3e-4}]
     learning = [{"scenario": "mag0", "controller": "pets", "seeds": 1, "budget_frames": 1600,
                  "frames_to_pass_integrator": None, "passed_fraction": 0.0, "frames_to_converge": 1400,
                  "final_episode_strehl": 0.1}]
-    t = {"strehl": strehl, "learning": learning, "latency": [], "contrast": contrast}
+    t = {"strehl": strehl, "paired": _paired_rows(), "learning": learning, "latency": [], "contrast": contrast}
     t["claims"] = check_claims(t)
     return t
 
@@ -54,12 +73,27 @@ def test_claims_are_checked_honestly():
     assert claims["the theoretical limit is the best at mag9 (suite)"] == "holds"
 
 
+def test_a_claim_holds_only_when_the_paired_interval_is_above_zero():
+    close = _paired_rows((("integrator", 0.80), ("lqg", 0.801), ("eof", 0.83), ("pets", 0.5), ("theoretical", 0.86)))
+    t = {**_tables(), "paired": close}
+    claims = {c["claim"]: c for c in check_claims(t)}
+    lqg = claims["lqg beats the integrator at mag0 (suite)"]
+    assert lqg["status"] == "fails" and "paired difference 0.001" in lqg["detail"]  # +0.001 ± 0.004: not shown
+    assert claims["eof beats the integrator at mag0 (suite)"]["status"] == "holds"
+    one = [{**r, "seeds": 1, "delta_lo": None, "delta_hi": None} for r in _paired_rows()]
+    assert {c["claim"]: c["status"] for c in check_claims({**t, "paired": one})}[
+        "eof beats the integrator at mag0 (suite)"] == "fails"  # one seed: no interval, no claim
+    assert {c["claim"]: c["status"] for c in check_claims({**t, "paired": []})}[
+        "eof beats the integrator at mag0 (suite)"] == "not measured"
+
+
 def test_compare_passes_on_itself_and_catches_changes():
     ref = _tables()
     assert all(r["verdict"] in ("ok", "not reproduced") for r in compare(ref, ref))
     new = copy.deepcopy(ref)
     row = next(r for r in new["strehl"] if (r["scenario"], r["controller"]) == ("mag0", "lqg"))
     row["strehl_mean"] = 0.79  # below the integrator: the number and the claim both regress
+    new["paired"] = _paired_rows(tuple((c, 0.79 if c == "lqg" else m) for c, m in MEANS))
     new["claims"] = check_claims(new)
     new["contrast"][0]["contrast_8_11"] = 4e-3  # ten times brighter
     bad = {r["what"]: r["verdict"] for r in compare(ref, new) if r["verdict"] != "ok"}

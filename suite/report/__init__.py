@@ -46,8 +46,9 @@ def read_tables(folder) -> dict:
     folder = Path(folder)
     if not (folder / "strehl.csv").exists():
         raise AobenchError(f"no reference tables in {folder}: make them with `make update-reference`")
-    return {name: read_table(folder / f"{name}.csv") if (folder / f"{name}.csv").stat().st_size else []
-            for name in (*TABLES, "claims")}
+    return {name: read_table(folder / f"{name}.csv")
+            if (folder / f"{name}.csv").is_file() and (folder / f"{name}.csv").stat().st_size else []
+            for name in (*TABLES, "claims")}  # a table the reference predates reads empty
 
 
 def update_reference(profile: str, reference_dir=None, store=None, jobs=None, progress=True) -> Path:

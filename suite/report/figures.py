@@ -15,7 +15,8 @@ import numpy as np  # noqa: E402
 
 from ..contrast import azimuthal_profile, separation_map  # noqa: E402
 from .plan import MAGNITUDES, MISREGISTERED  # noqa: E402
-from .tables import first_loop, bootstrap_interval, integrator_episode_reward  # noqa: E402
+from .statistics import mean_interval  # noqa: E402
+from .tables import first_loop, integrator_episode_reward  # noqa: E402
 
 __all__ = ["draw", "FIGURE_FILES"]
 
@@ -117,9 +118,9 @@ def fig4(runs, profile):
         for scen, mag in MAGNITUDES.items():
             rs = runs.get((scen, ctrl), [])
             if rs:
-                s = [first_loop(r.summary["strehl_h"]) for r in rs]
-                lo, hi = bootstrap_interval(s)
-                pts.append((mag, np.mean(s), np.mean(s) - lo, hi - np.mean(s)))
+                st = mean_interval([first_loop(r.summary["strehl_h"]) for r in rs])
+                lo, hi = (st["mean"], st["mean"]) if st["lo"] is None else (st["lo"], st["hi"])  # one seed: a point
+                pts.append((mag, st["mean"], st["mean"] - lo, hi - st["mean"]))
         if pts:
             m, s, el, eh = map(np.array, zip(*pts))
             ax.errorbar(m, s, yerr=[el, eh], color=COLORS[ctrl], marker="o", capsize=3,

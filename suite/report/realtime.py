@@ -5,9 +5,14 @@ controller: the ideal-mode Strehl, the real-time Strehl (``--realtime measured``
 costs the ideal run's p99 act() time), the extra delay k it got, and ``latency_budget_ms``:
 the largest step time L of the grid L = (k + 1)·Δt, k in :data:`BUDGET_FRAMES`, whose
 Strehl stays within :data:`BUDGET_TOLERANCE` of the ideal one (fixed-latency runs, seed 0;
-Δt where even one extra frame loses more: a step within one frame costs nothing). ``fig8``: Strehl against the compute
+Δt where even one extra frame loses more: a step within one frame costs nothing; none
+where the ideal run itself is unstable). ``fig8``: Strehl against the compute
 speed-up (:data:`SPEEDUPS`, then ideal) on ``mag0``, seed 0, with the 2 ms frame budget
 marked as the speed-up at which each controller's step fits in one frame.
+
+A real-time run whose step fits in one frame (k = 0) is its ideal run exactly (the loop is
+the same, array for array: ``tests/test_realtime.py``), so where the ideal run's latency
+gives k = 0 the report takes the ideal run instead of computing a copy.
 """
 
 import sys
@@ -15,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..realtime import delay_frames
 from ..store import RunSpec, RunStore
 from ..sweep import sweep
 from .plan import CONTROLLERS, seeds_for
@@ -64,6 +70,29 @@ def _runs(specs, store: RunStore, jobs, progress) -> dict[str, object]:
     return {sp.key(): store.load(sp.key()) for sp in specs if store.has(sp)}
 
 
+def _delay(ideal, spec: RunSpec, frame_ms: float) -> int:
+    """The k a measured real-time run of ``spec`` gets from its ideal run (as the store computes it)."""
+    return delay_frames(ideal.summary["latency_ms_p99"] / 1e3, 1e3 / frame_ms, spec.compute_speedup)
+
+
+def _needed(specs, have: dict, frame_ms: float) -> list[RunSpec]:
+    """The measured specs whose k > 0 (the others are their ideal runs)."""
+    out = []
+    for sp in specs:
+        ideal = have.get(sp.ideal().key())
+        if sp.realtime != "measured" or ideal is None or _delay(ideal, sp, frame_ms) > 0:
+            out.append(sp)
+    return out
+
+
+def _measured(sp: RunSpec, have: dict, frame_ms: float):
+    """A measured spec's run: its own, or its ideal run where k = 0; None if neither exists."""
+    ideal = have.get(sp.ideal().key())
+    if ideal is not None and _delay(ideal, sp, frame_ms) == 0:
+        return ideal
+    return have.get(sp.key())
+
+
 def _strehl(runs) -> float | None:
     return float(np.mean([first_loop(r.summary["strehl_h"]) for r in runs])) if runs else None
 
@@ -74,14 +103,19 @@ def make_realtime_table(profile: str, out_dir=None, store=None, jobs=None, progr
     specs = realtime_specs(profile)
     # the ideal runs first: every measured run reads its ideal run's latency
     have = _runs(specs["ideal"], store, jobs, progress)
-    have.update(_runs(specs["measured"] + specs["budget"], store, jobs, progress))
     dt = _frame_ms(profile)
+    # a budget needs a stable ideal run to stay close to (PETS diverges at mag10 at ci)
+    budget = [sp for sp in specs["budget"] if (ideal := have.get(sp.ideal().key())) is not None
+              and bool(first_loop(ideal.summary["stable"]))]
+    have.update(_runs(_needed(specs["measured"], have, dt) + budget, store, jobs, progress))
     rows = []
     for s in SCENARIOS:
         for c in REALTIME_CONTROLLERS:
             pick = lambda group: [have[sp.key()] for sp in specs[group]  # noqa: E731
                                   if sp.scenario == s and sp.controller == c and sp.key() in have]
-            ideal, measured = pick("ideal"), pick("measured")
+            ideal = pick("ideal")
+            measured = [r for r in (_measured(sp, have, dt) for sp in specs["measured"]
+                                    if sp.scenario == s and sp.controller == c) if r is not None]
             if not ideal:
                 continue
             ideal0 = first_loop(ideal[0].summary["strehl_h"])  # seed 0, as the budget runs
@@ -94,7 +128,7 @@ def make_realtime_table(profile: str, out_dir=None, store=None, jobs=None, progr
                 "scenario": s, "controller": c, "seeds": len(ideal), "strehl_ideal": round(_strehl(ideal), 4),
                 "strehl_realtime": round(_strehl(measured), 4) if measured else None,
                 "latency_ms_p99": round(float(np.median([r.summary["latency_ms_p99"] for r in ideal])), 4),
-                "realtime_delay_frames": int(np.median([r.summary["realtime_delay_frames"] for r in measured]))
+                "realtime_delay_frames": int(np.median([r.summary.get("realtime_delay_frames", 0) for r in measured]))
                 if measured else None,
                 "stable_realtime": all(bool(first_loop(r.summary["stable"])) for r in measured) if measured else None,
                 "latency_budget_ms": budget if pick("budget") else None})
@@ -119,12 +153,13 @@ def draw_fig8(profile: str, out_dir=None, store=None, jobs=None, progress=True) 
     store = store or RunStore()
     specs = fig8_specs(profile)
     have = _runs([sp for sp in specs if sp.realtime == "off"], store, jobs, progress)
-    have.update(_runs([sp for sp in specs if sp.realtime != "off"], store, jobs, progress))
     dt = _frame_ms(profile)
+    have.update(_runs(_needed([sp for sp in specs if sp.realtime != "off"], have, dt), store, jobs, progress))
     xs = [*SPEEDUPS, SPEEDUPS[-1] * 10]  # the last point: ideal
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for c in CONTROLLERS:
-        runs = {sp.compute_speedup if sp.realtime != "off" else None: have.get(sp.key())
+        runs = {sp.compute_speedup if sp.realtime != "off" else None:
+                (_measured(sp, have, dt) if sp.realtime != "off" else have.get(sp.key()))
                 for sp in specs if sp.controller == c}
         if runs.get(None) is None:
             continue

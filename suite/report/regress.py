@@ -1,7 +1,7 @@
 """Compare freshly built result tables with the committed references.
 
-A Strehl regresses when the new mean leaves the reference's 95 % interval widened by
-``STREHL_TOLERANCE`` on each side; a band contrast when it moves by more than
+A Strehl regresses when the new mean leaves the reference's 95 % interval (its mean, for
+one seed) widened by ``STREHL_TOLERANCE`` on each side; a band contrast when it moves by more than
 ``CONTRAST_TOLERANCE_DEX`` in log10; a claim when it held in the reference and fails
 now. A claim that fails in the reference too is reported ("does not reproduce"), not
 counted. A run missing from the new tables is a regression; latency is machine-bound
@@ -33,7 +33,8 @@ def compare(reference: dict, new: dict) -> list[dict]:
         if n is None:
             out.append({"what": what, "reference": r["strehl_mean"], "new": None, "verdict": "REGRESSED (missing)"})
             continue
-        lo, hi = r["strehl_lo"] - STREHL_TOLERANCE, r["strehl_hi"] + STREHL_TOLERANCE
+        lo = (r["strehl_mean"] if r["strehl_lo"] is None else r["strehl_lo"]) - STREHL_TOLERANCE  # one seed: no interval
+        hi = (r["strehl_mean"] if r["strehl_hi"] is None else r["strehl_hi"]) + STREHL_TOLERANCE
         verdict = "ok" if lo <= n["strehl_mean"] <= hi else ("improved" if n["strehl_mean"] > hi else "REGRESSED")
         out.append({"what": what, "reference": f"{r['strehl_mean']} [{r['strehl_lo']}, {r['strehl_hi']}]",
                     "new": f"{n['strehl_mean']} [{n['strehl_lo']}, {n['strehl_hi']}]", "verdict": verdict})

@@ -1,27 +1,32 @@
 """Seed statistics by a maintained implementation: ``scipy.stats.bootstrap``.
 
-``paired_difference(a, b)``: a and b are one metric of two controllers on the same seeds
-(same turbulence and noise streams), so the seed-to-seed variation they share cancels in
-d_i = a_i − b_i. The interval is the BCa bootstrap of mean(d) (Efron 1987), falling back to
-the percentile bootstrap where BCa is undefined (every resample equal); fewer than 2 seeds
-have no interval, and fewer than :data:`FEW_SEEDS` are flagged (a bootstrap of 3 values
-is nearly their range).
+``mean_interval(x)``: the mean over seeds and its 95 % BCa bootstrap interval (Efron 1987),
+falling back to the percentile bootstrap where BCa is undefined (every resample equal);
+fewer than 2 seeds have no interval, and fewer than :data:`FEW_SEEDS` are flagged (a
+bootstrap of 3 values is nearly their range). ``paired_difference(a, b)``: a and b are one
+metric of two controllers on the same seeds (same turbulence and noise streams), so the
+seed-to-seed variation they share cancels in d_i = a_i − b_i: the interval of mean(d).
 """
 
 import warnings
 
 import numpy as np
 
-__all__ = ["FEW_SEEDS", "paired_difference", "verdict"]
+__all__ = ["FEW_SEEDS", "mean_interval", "paired_difference", "verdict"]
 
 FEW_SEEDS = 5
 
 
 def paired_difference(a, b, level: float = 0.95, resamples: int = 9999, seed: int = 0) -> dict:
-    """{n, mean, lo, hi, few_seeds, method} of mean(a − b) over paired seeds (a, b: (n,));
-    lo and hi None for n < 2; ``level`` is the two-sided confidence."""
+    """:func:`mean_interval` of a − b over paired seeds (a, b: (n,))."""
+    return mean_interval(np.asarray(a, dtype=float) - np.asarray(b, dtype=float), level, resamples, seed)
+
+
+def mean_interval(values, level: float = 0.95, resamples: int = 9999, seed: int = 0) -> dict:
+    """{n, mean, lo, hi, few_seeds, method} of the mean of ``values`` (n,) over seeds; lo and
+    hi None for n < 2; ``level`` is the two-sided confidence."""
     from scipy.stats import bootstrap
-    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    d = np.asarray(values, dtype=float)
     out = {"n": int(d.size), "mean": float(d.mean()) if d.size else float("nan"), "lo": None, "hi": None,
            "few_seeds": d.size < FEW_SEEDS, "method": None}
     if d.size < 2:

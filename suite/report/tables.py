@@ -1,7 +1,10 @@
 """Result tables (CSV + Markdown) from stored runs, and the paper's claims checked on them.
 
-strehl.csv    scenario, controller, seeds, H-band Strehl mean and 95 % bootstrap interval
-              over seeds, fraction of stable runs, mean evaluation reward −‖C·w‖² per frame (µm²)
+strehl.csv    scenario, controller, seeds, H-band Strehl mean and 95 % BCa bootstrap interval
+              over seeds (none for one seed; ``interval`` says "rough" below 5 seeds), fraction
+              of stable runs, mean evaluation reward −‖C·w‖² per frame (µm²)
+paired.csv    each claim's pair (a controller against its baseline): the Strehl difference
+              paired over the seeds both have, its interval and verdict (suite/report/statistics.py)
 learning.csv  learners: frames to pass the tuned integrator's mean episode reward, frames
               to converge (first episode after which every episode's reward stays within
               10 % of the last episode's, confirmed by at least one later episode),
@@ -18,21 +21,39 @@ from pathlib import Path
 import numpy as np
 
 from ..contrast import CONTRAST_BANDS
+from .statistics import mean_interval, paired_difference, verdict
 
-__all__ = ["build_tables", "write_tables", "read_table", "csv_text", "markdown_table", "check_claims", "bootstrap_interval",
-           "integrator_episode_reward", "frames_to_pass", "frames_to_converge"]
+__all__ = ["build_tables", "write_tables", "read_table", "csv_text", "markdown_table", "check_claims",
+           "integrator_episode_reward", "frames_to_pass", "frames_to_converge", "CLAIM_PAIRS"]
 
-TABLES = ("strehl", "learning", "latency", "contrast")
+TABLES = ("strehl", "paired", "learning", "latency", "contrast")
+
+#: (scenario, controller, baseline scenario, baseline) of every "X beats Y" claim
+CLAIM_PAIRS = (*((s, "pets", s, "integrator") for s in ("mag0", "mag9", "mag10")),
+               ("mag0-mr28", "pets", "mag0", "integrator"),
+               *((s, c, s, "integrator") for c in ("lqg", "eof") for s in ("mag0", "mag10", "mag0-mr28")))
 
 
-def bootstrap_interval(values, level: float = 0.95, resamples: int = 2000, seed: int = 0) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean (a single value gives a zero-width interval)."""
-    v = np.asarray(values, dtype=np.float64)
-    if len(v) < 2:
-        return float(v.mean()), float(v.mean())
-    means = v[np.random.default_rng(seed).integers(0, len(v), (resamples, len(v)))].mean(1)
-    a = (1 - level) / 2
-    return float(np.quantile(means, a)), float(np.quantile(means, 1 - a))
+def _interval_label(stat: dict) -> str:
+    return "none (one seed)" if stat["lo"] is None else ("rough (n < 5)" if stat["few_seeds"] else stat["method"])
+
+
+def _paired(runs: dict) -> list[dict]:
+    """The :data:`CLAIM_PAIRS` rows of the paired table (pairs with runs on both sides)."""
+    rows = []
+    for scen, ctrl, base_scen, base in CLAIM_PAIRS:
+        a = {r.summary["seed"]: first_loop(r.summary["strehl_h"]) for r in runs.get((scen, ctrl), [])}
+        b = {r.summary["seed"]: first_loop(r.summary["strehl_h"]) for r in runs.get((base_scen, base), [])}
+        seeds = sorted(set(a) & set(b))
+        if not seeds:
+            continue
+        d = paired_difference([a[k] for k in seeds], [b[k] for k in seeds])
+        rows.append({"scenario": scen, "controller": ctrl, "baseline": f"{base}@{base_scen}", "seeds": d["n"],
+                     "delta_strehl": round(d["mean"], 4),
+                     "delta_lo": None if d["lo"] is None else round(d["lo"], 4),
+                     "delta_hi": None if d["hi"] is None else round(d["hi"], 4),
+                     "interval": _interval_label(d), "verdict": verdict(d)})
+    return rows
 
 
 def first_loop(v):
@@ -86,9 +107,10 @@ def build_tables(runs: dict) -> dict[str, list[dict]]:
     strehl, learning, contrast, latency = [], [], [], {}
     for (scen, ctrl), rs in sorted(runs.items()):
         s = np.array([first_loop(r.summary["strehl_h"]) for r in rs])
-        lo, hi = bootstrap_interval(s)
+        st = mean_interval(s)
         strehl.append({"scenario": scen, "controller": ctrl, "seeds": len(rs), "strehl_mean": round(float(s.mean()), 4),
-                       "strehl_lo": round(lo, 4), "strehl_hi": round(hi, 4),
+                       "strehl_lo": None if st["lo"] is None else round(st["lo"], 4),
+                       "strehl_hi": None if st["hi"] is None else round(st["hi"], 4), "interval": _interval_label(st),
                        "stable_fraction": round(float(np.mean([bool(first_loop(r.summary["stable"])) for r in rs])), 3),
                        "reward_per_frame_um2": round(float(np.mean([_evaluation_reward(r) for r in rs])) * 1e12, 3)})
         for r in rs:
@@ -114,7 +136,7 @@ def build_tables(runs: dict) -> dict[str, list[dict]]:
                                                              for r in curve_runs])), 4)})
     lat = [{"controller": c, "device": d, "runs": len(v), "latency_ms_p50": round(float(np.median([x[0] for x in v])), 4),
             "latency_ms_p99": round(float(np.median([x[1] for x in v])), 4)} for (c, d), v in sorted(latency.items())]
-    return {"strehl": strehl, "learning": learning, "latency": lat, "contrast": contrast}
+    return {"strehl": strehl, "paired": _paired(runs), "learning": learning, "latency": lat, "contrast": contrast}
 
 
 def _median_or_none(values):
@@ -196,16 +218,28 @@ CLOSE_TO_LIMIT = 0.03
 
 
 def check_claims(tables: dict) -> list[dict]:
-    """The paper's claims (SPEC §5) and the suite's own, each: holds | fails | not measured."""
+    """The paper's claims (SPEC §5) and the suite's own, each: holds | fails | not measured.
+    "X beats the integrator" holds only when the Strehl difference paired over seeds has a
+    95 % interval above 0 (one seed: no interval, so it does not hold)."""
     out = []
 
     def claim(name, ok, detail):
         out.append({"claim": name, "status": "not measured" if ok is None else ("holds" if ok else "fails"),
                     "detail": detail})
 
+    def beats(name, scen, ctrl, base_scen):
+        """A "ctrl beats the integrator" claim holds when the paired interval is above 0."""
+        row = next((r for r in tables.get("paired", []) if r["scenario"] == scen and r["controller"] == ctrl
+                    and r["baseline"] == f"integrator@{base_scen}"), None)
+        if row is None:
+            return claim(name, None, f"{ctrl} at {scen} or the integrator at {base_scen}: no runs")
+        interval = "no interval" if row["delta_lo"] is None else f"[{row['delta_lo']}, {row['delta_hi']}]"
+        claim(name, row["delta_lo"] is not None and row["delta_lo"] > 0,
+              f"{ctrl} {_strehl(tables, scen, ctrl)}, integrator {_strehl(tables, base_scen, 'integrator')}; "
+              f"paired difference {row['delta_strehl']} {interval}, n = {row['seeds']} ({row['interval']})")
+
     for scen in ("mag0", "mag9", "mag10"):
-        p, i = _strehl(tables, scen, "pets"), _strehl(tables, scen, "integrator")
-        claim(f"pets beats the integrator at {scen}", None if None in (p, i) else p > i, f"pets {p}, integrator {i}")
+        beats(f"pets beats the integrator at {scen}", scen, "pets", scen)
     p, t = _strehl(tables, "mag0", "pets"), _strehl(tables, "mag0", "theoretical")
     claim("pets is close to the theoretical limit at mag0", None if None in (p, t) else p >= t - CLOSE_TO_LIMIT,
           f"pets {p}, limit {t}, tolerance {CLOSE_TO_LIMIT}")
@@ -215,14 +249,10 @@ def check_claims(tables: dict) -> list[dict]:
     f, budget = _learning(tables, "mag0", "pets", "frames_to_converge")
     claim("pets converges by about 4000 frames at mag0",
           None if budget is None else (f is not None and f <= 4000), f"frames to converge {f}, budget {budget}")
-    p, i = _strehl(tables, "mag0-mr28", "pets"), _strehl(tables, "mag0", "integrator")
-    claim("under 28 % MR pets beats the integrator without MR", None if None in (p, i) else p > i,
-          f"pets at mag0-mr28 {p}, integrator at mag0 {i}")
+    beats("under 28 % MR pets beats the integrator without MR", "mag0-mr28", "pets", "mag0")
     for ctrl in ("lqg", "eof"):
         for scen in ("mag0", "mag10", "mag0-mr28"):
-            a, i = _strehl(tables, scen, ctrl), _strehl(tables, scen, "integrator")
-            claim(f"{ctrl} beats the integrator at {scen} (suite)", None if None in (a, i) else a > i,
-                  f"{ctrl} {a}, integrator {i}")
+            beats(f"{ctrl} beats the integrator at {scen} (suite)", scen, ctrl, scen)
     best = {}
     for r in tables["strehl"]:
         best.setdefault(r["scenario"], []).append((r["strehl_mean"], r["controller"]))
