@@ -19,10 +19,10 @@ TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
 
 $(VENV)/.installed: pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q '$(TORCH)' 2>/dev/null || $(PY) -m pip install -q --index-url $(TORCH_INDEX) '$(TORCH)'
+	$(PY) -m pip install -qq --upgrade pip
+	$(PY) -m pip install -qq '$(TORCH)' 2>/dev/null || $(PY) -m pip install -qq --index-url $(TORCH_INDEX) '$(TORCH)'
 	@# PYTHONWARNINGS: setuptools' notice that every editable install prints
-	PYTHONWARNINGS=ignore $(PY) -m pip install -q -c $(LOCK) -e '.[test]'
+	PYTHONWARNINGS=ignore $(PY) -m pip install -qq -c $(LOCK) -e '.[test]'
 	touch $@
 
 setup: $(VENV)/.installed
@@ -48,7 +48,7 @@ bench-pets: setup
 
 # OOPAO 1.0 (an optional extra, installed here only) and this plant, closed loop side by side
 bench-oopao: setup
-	$(PY) -m pip install -q -e '.[oopao]'
+	$(PY) -m pip install -qq -e '.[oopao]'
 	$(PY) -m suite.tools.bench_oopao
 
 convergence: setup

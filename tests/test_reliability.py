@@ -166,7 +166,9 @@ def test_scenario_files_are_not_in_the_code_version_and_a_broken_one_breaks_only
 def test_ctrl_c_stops_a_sweep_at_once_and_keeps_the_finished_runs(tmp_path):
     cmd = [sys.executable, "-m", "suite.cli", "sweep", "--scenarios", "mag0", "--controllers", "integrator",
            "--seeds", "0-7", "--frames", "300", "--set", "controller.gain=0.4", "--jobs", "1", "--store", str(tmp_path)]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT as at a terminal: a test session started in the background inherits it ignored
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     runs = lambda: [d for d in tmp_path.iterdir() if d.is_dir() and not d.name.startswith(".")]  # noqa: E731
     deadline = time.time() + 180
     while time.time() < deadline and not runs():
