@@ -41,7 +41,7 @@ import numpy as np
 from .errors import AobenchError
 from .version import code_version, controller_source
 
-__all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "default_store_root"]
+__all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "default_store_root", "measured_latency_ms"]
 
 RUN_FORMAT = 1
 _HOST = socket.gethostname().replace("-", "_")
@@ -145,6 +145,11 @@ class RunSpec:
 
     def label(self) -> str:
         return f"{self.scenario}/{self.profile}/{self.controller}/seed {self.seed}"
+
+
+def measured_latency_ms(ideal: "StoredRun") -> float:
+    """The step time L (ms) a ``--realtime measured`` run takes from its ideal run: the p99 act() time."""
+    return float(ideal.summary["latency_ms_p99"])
 
 
 @dataclass
@@ -431,7 +436,7 @@ class RunStore:
             latency_ms = float(spec.latency_ms)
         else:
             ideal = self.get(spec.ideal(), progress=progress)
-            latency_ms = float(ideal.summary["latency_ms_p99"])
+            latency_ms = measured_latency_ms(ideal)
             fields["realtime_ideal_key"] = ideal.key
         fields["realtime_latency_ms"] = latency_ms
         return delay_frames(latency_ms / 1e3, scenario.plant.frame_rate_hz, spec.compute_speedup), fields

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..realtime import delay_frames
-from ..store import RunSpec, RunStore
+from ..store import RunSpec, RunStore, measured_latency_ms
 from ..sweep import sweep
 from .plan import CONTROLLERS, seeds_for
 from .tables import csv_text, first_loop, markdown_table
@@ -71,8 +71,8 @@ def _runs(specs, store: RunStore, jobs, progress) -> dict[str, object]:
 
 
 def _delay(ideal, spec: RunSpec, frame_ms: float) -> int:
-    """The k a measured real-time run of ``spec`` gets from its ideal run (as the store computes it)."""
-    return delay_frames(ideal.summary["latency_ms_p99"] / 1e3, 1e3 / frame_ms, spec.compute_speedup)
+    """The k a measured real-time run of ``spec`` gets from its ideal run (the store's rule)."""
+    return delay_frames(measured_latency_ms(ideal) / 1e3, 1e3 / frame_ms, spec.compute_speedup)
 
 
 def _needed(specs, have: dict, frame_ms: float) -> list[RunSpec]:
