@@ -24,8 +24,9 @@ def ensemble(**changes) -> ProbabilisticEnsemble:
 
 
 def planner_settings(**changes):
-    """The planner's settings of ``PETSSettings(**changes)``."""
-    return cem_settings(PETSSettings(**changes))
+    """The planner's settings of ``PETSSettings(**changes)``, with the initial sampling std 1
+    (these tests' actions are O(1) in their units, not nm) unless ``changes`` sets it."""
+    return cem_settings(PETSSettings(**{"init_std_m": 1.0, **changes}))
 
 
 def reset_pets(changes: dict) -> PETS:

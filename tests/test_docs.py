@@ -24,7 +24,7 @@ def _rows(heading: str) -> dict:
     return rows
 
 
-@pytest.mark.parametrize("name", ["integrator", "theoretical", "lqg", "eof", "pets"])
+@pytest.mark.parametrize("name", ["integrator", "theoretical", "lqg", "eof", "pets", "po4ao"])
 def test_every_setting_is_documented_with_its_default(name):
     cls = registry()[name]
     rows = _rows(f"`{name}` (")

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from _pets import GRID, SIDE, reset_pets
-from controllers.pets.controller import modal_reward_map, state_images
+from controllers.pets.controller import state_images
 from controllers.pets.grid import ActuatorGrid
 from controllers.pets.planner import Scales, frame_reward
 from scenarios import load_scenario
@@ -26,17 +26,11 @@ def test_state_images_hold_the_last_command_and_its_increments():
     torch.testing.assert_close(x[:, 4:] * sc.residual, r, atol=1e-5, rtol=1e-5)
 
 
-def test_the_modal_reward_is_minus_the_squared_kl_coefficients_and_the_voltage_reward_favours_high_modes():
-    """ci calibration: for r = B·m the modal reward is −‖m‖² (each KL mode 1 m of pupil rms),
-    whatever the mode; the paper's voltage reward −‖B·m‖² weighs the last mode over 1000×
+def test_the_voltage_reward_favours_high_modes():
+    """ci calibration: the paper's voltage reward −‖B·m‖² weighs the last KL mode over 1000×
     more than tip-tilt for the same OPD (the reason PETS's reward and Strehl disagree)."""
     cal = calibrate(load_scenario("mag0", "ci"))
     grid = ActuatorGrid(cal.actuator_index, cal.n_side)
-    modes = torch.randn(4, cal.n_modes, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
-    images = grid.to_image((modes @ cal.tensor("kl_basis", dtype=torch.float64).T).float())
-    reward_map = modal_reward_map(grid, cal.tensor("kl_basis", dtype=torch.float64))
-    torch.testing.assert_close(frame_reward(images, grid, reward_map), -modes.pow(2).sum(1).float(),
-                               rtol=1e-4, atol=1e-4)
     unit = grid.to_image(cal.tensor("kl_basis").T)  # (n_modes, H, W): 1 m rms each
     voltage = -frame_reward(unit, grid)
     assert float(voltage[-1] / voltage[0]) > 1000
@@ -63,8 +57,7 @@ def test_retraining_starts_afresh_or_goes_on_from_the_last_model(reinitialise):
 
 def test_an_unknown_choice_setting_is_a_clear_error():
     from suite.errors import ConfigError
-    for key, value, valid in (("first_episode", "lqg", "integrator, random"), ("reward", "strehl", "voltage, modal"),
-                              ("sampling", "kl", "voltage, modal"), ("initial_mean", "last", "previous, zero"),
-                              ("propagation", "Mean", "mean, expected, common, particle")):
+    for key, value, valid in (("first_episode", "lqg", "integrator, random"), ("model", "mlp", "network, linear"),
+                              ("initial_mean", "last", "previous, zero, shift"), ("propagation", "Mean", "mean, particle")):
         with pytest.raises(ConfigError, match=f"controllers.pets.{key}: '{value}'; valid choices: {valid}"):
             reset_pets({key: value})

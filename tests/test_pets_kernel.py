@@ -16,7 +16,7 @@ from controllers.pets.grid import ActuatorGrid
 from controllers.pets.planner import Scales, plan
 
 
-KERNEL_UNAVAILABLE = planner.cpu_kernel_unavailable(planner_settings(cpu_kernel=True), "cpu", False, (8, True, True))
+KERNEL_UNAVAILABLE = planner.cpu_kernel_unavailable(planner_settings(cpu_kernel=True), "cpu", (8, True, True))
 
 
 @pytest.mark.skipif(KERNEL_UNAVAILABLE is not None, reason=str(KERNEL_UNAVAILABLE))
@@ -36,7 +36,7 @@ def test_the_cpu_kernel_gives_the_torch_paths_rewards_and_plan(monkeypatch, hori
     kernel_cfg = dataclasses.replace(cfg, cpu_kernel=True)
     args = (model, grid, torch.eye(len(index)), state, prev, Scales(1.0, 2.0, 0.5))
     reward_fns = []
-    monkeypatch.setattr(planner, "_plan_first_action", lambda reward_fn, *_: reward_fns.append(reward_fn))
+    monkeypatch.setattr(planner, "_plan_actions", lambda reward_fn, *_: reward_fns.append(reward_fn))
     with torch.inference_mode():
         for c in (cfg, kernel_cfg):
             plan(*args, c, torch.Generator().manual_seed(3))
@@ -47,7 +47,7 @@ def test_the_cpu_kernel_gives_the_torch_paths_rewards_and_plan(monkeypatch, hori
     with torch.inference_mode():
         fast, kernel = (plan(*args, c, torch.Generator().manual_seed(3)) for c in (cfg, kernel_cfg))
     torch.testing.assert_close(kernel, fast, atol=1e-5, rtol=1e-4)
-    assert (kernel - prev).abs().max() > 1e-3  # the plan moved
+    assert (kernel[:, 0] - prev).abs().max() > 1e-3  # the plan moved
 
 
 @pytest.mark.parametrize("key, message", [("compile", "torch.compile on CPU needs a C.. compiler"),
@@ -63,7 +63,6 @@ def test_compile_or_the_cpu_kernel_without_a_cpu_compiler_is_a_clear_error(monke
 def test_the_cpu_kernel_for_settings_it_does_not_cover_is_a_clear_error():
     from suite.errors import ConfigError
     for changes, why in (({"propagation": "particle"}, "needs propagation = mean (particle)"),
-                         ({"reward": "modal"}, "needs reward = voltage"),
                          ({"horizon": 3}, "plans (1, 2) steps ahead (horizon 3)"),
                          ({"member_average": False, "compile": True}, "needs member_average = true; replaces")):
         with pytest.raises(ConfigError, match=re.escape(f"controllers.pets.cpu_kernel: the CPU kernel {why}")):

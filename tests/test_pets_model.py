@@ -72,3 +72,49 @@ def test_a_model_without_the_action_input_keeps_its_weights_at_zero():
     train_ensemble(model, x, y, GRID.mask, epochs=2, batch_size=64, lr=3e-3, generator=torch.Generator().manual_seed(0))
     assert float(model.conv1.weight[:, -1].abs().max()) == 0.0
     assert float(model.conv1.weight[:, :-1].abs().max()) > 0.0
+
+
+@pytest.mark.parametrize("linear_skip", [False, True])
+def test_scaling_the_output_scales_the_mean_and_the_variance_exactly(linear_skip):
+    torch.manual_seed(0)
+    model = ensemble(members=2, linear_skip=linear_skip)
+    x = torch.randn(5, 2, 9, SIDE, SIDE)
+    with torch.no_grad():
+        mean, logvar = model(x)
+        model.scale_output(3.0)
+        scaled_mean, scaled_logvar = model(x)
+    torch.testing.assert_close(scaled_mean, 3.0 * mean, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(scaled_logvar, logvar + 2 * torch.log(torch.tensor(3.0)), atol=1e-5, rtol=1e-5)
+
+
+def test_least_squares_recovers_a_linear_gaussian_transition():
+    """y = 0.8·(channel 4) − 0.5·(action) + N(0, 0.3²): the fitted kernel's centre taps, no
+    other weight, the noise variance as the predicted variance, members alike."""
+    from controllers.pets.train import fit_linear
+    x, y = linear_gaussian(1500, 0.3, 0)
+    model = ensemble(members=2, linear_skip=True)
+    fit = fit_linear(model, x, y, GRID.mask, holdout=0.2)
+    w = model.conv1.weight.detach().view(2, model.width, 9, 3, 3)[:, model.hidden].clone()
+    assert float(w[:, 4, 1, 1].sub(0.8).abs().max()) < 0.01 and float(w[:, 8, 1, 1].add(0.5).abs().max()) < 0.01
+    w[:, 4, 1, 1] = 0.0
+    w[:, 8, 1, 1] = 0.0
+    assert float(w.abs().max()) < 0.01
+    assert fit.heldout_mse == pytest.approx(0.09, rel=0.05)
+    _, mean, logvar = heldout_nll(model, *linear_gaussian(200, 0.3, 1))
+    assert float(torch.exp(0.5 * logvar).mean()) == pytest.approx(0.3, rel=0.05)
+    torch.testing.assert_close(mean[:, 0], mean[:, 1])
+
+
+def test_early_stopping_keeps_the_best_held_out_weights():
+    """Targets that are pure noise: the held-out error cannot keep improving, so training stops
+    after ``patience`` epochs without a 1 % gain, and the model kept is the best one seen."""
+    from controllers.pets.train import member_mse
+    g = torch.Generator().manual_seed(0)
+    x, y = torch.randn(600, 9, SIDE, SIDE, generator=g), torch.randn(600, SIDE, SIDE, generator=g)
+    torch.manual_seed(0)
+    model = ensemble(members=2, linear_skip=True)
+    fit = train_ensemble(model, x, y, GRID.mask, epochs=60, batch_size=32, lr=1e-2,
+                         generator=torch.Generator().manual_seed(0), holdout=0.25, patience=3)
+    assert fit.epochs < 60 and fit.best_epoch <= fit.epochs - 3
+    kept = float(member_mse(model, x[450:], y[450:], GRID.mask).mean())
+    assert kept == pytest.approx(fit.heldout_mse, rel=1e-4)

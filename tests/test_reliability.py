@@ -207,7 +207,7 @@ def _bad_inputs(tmp: Path) -> list[list[str]]:
         ["run", "mag0", "eof", "--no-store", "--frames", "5", "--set", "controller.reg_grid=[]"],
         ["run", "mag0", "eof", "--no-store", "--frames", "5", "--set", "controller.heldout_fraction=2"],
         ["run", "mag0", "pets", "--no-store", "--frames", "5", "--set", "controller.iterations=\"ten\""],
-        ["run", "mag0", "pets", "--no-store", "--frames", "5", "--set", "controller.reward=\"strehl\""],
+        ["run", "mag0", "pets", "--no-store", "--frames", "5", "--set", "controller.initial_mean=\"last\""],
         ["run", "mag0", "pets", "--no-store", "--frames", "5", "--set", "controller.learning_rate=0"],
         ["run", "mag0", "pets", "--no-store", "--frames", "5", "--set", "controller.compile=1"],
         # scenario keys

@@ -55,7 +55,7 @@ def test_a_wrong_type_or_a_non_finite_value_is_a_one_line_error_naming_the_key(c
     ("pets", "iterations", 0, "controllers.pets.iterations: must be ≥ 1"),
     ("pets", "learning_rate", 0.0, "controllers.pets.learning_rate: must be > 0"),
     ("pets", "elites", 5000, "controllers.pets: need 0 < elites (5000) ≤ candidates (667"),
-    ("pets", "reward", "strehl", "controllers.pets.reward: 'strehl'; valid choices: voltage, modal"),
+    ("pets", "initial_mean", "last", "controllers.pets.initial_mean: 'last'; valid choices: previous, zero, shift"),
     ("pets", "compile", 1, "controllers.pets.compile: expected true or false"),
 ])
 def test_out_of_range_values_are_one_line_errors(controller, key, value, message):

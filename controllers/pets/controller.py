@@ -19,9 +19,9 @@ from suite.errors import ConfigError
 from ..base import Controller, Observation, register
 from .grid import ActuatorGrid
 from .model import ProbabilisticEnsemble
-from .planner import ModalSampling, Scales, cem_settings, compile_unavailable, cpu_kernel_unavailable, plan
+from .planner import Scales, cem_settings, compile_unavailable, cpu_kernel_unavailable, plan
 from .settings import PETSSettings
-from .train import train_ensemble
+from .train import fit_linear, split, train_ensemble
 
 __all__ = ["PETS"]
 
@@ -43,16 +43,14 @@ class PETS(Controller):
         self.C = calibration.tensor("reconstructor", device, dtype)
         self.P = calibration.tensor("projector", device, dtype)
         self.grid = ActuatorGrid(calibration.actuator_index, calibration.n_side, device, dtype)
-        kl = calibration.tensor("kl_basis", device, torch.float64)
-        self.reward_map = None if s.reward == "voltage" else modal_reward_map(self.grid, kl)
-        self.sampling = None if s.sampling == "voltage" else ModalSampling.from_kl(kl, dtype)
         self.cem = cem_settings(s)
         shape = ProbabilisticEnsemble.shape_of(**s.network())
-        if s.cpu_kernel and (why := cpu_kernel_unavailable(self.cem, device, s.reward == "modal", shape)):
+        if s.cpu_kernel and (why := cpu_kernel_unavailable(self.cem, device, shape)):
             raise ConfigError(f"controllers.pets.cpu_kernel: {why}; set it to false")
         n_act = calibration.n_actuators
         zero = torch.zeros(batch, n_act, device=device, dtype=dtype)
         self.command, self.action = zero, zero
+        self.last_plan = zero.unsqueeze(1).expand(-1, s.horizon, -1)  # a_{t−1} … a_{t+T−2} (m)
         self.commands = [zero] * HISTORY  # v_{t−1} … v_{t−4}
         self.residuals = [zero] * HISTORY  # r_t … r_{t−3} (after this frame's measurement)
         cap = s.window_frames
@@ -87,8 +85,18 @@ class PETS(Controller):
         r = torch.stack(self.residuals, 1)  # r_t … r_{t−3}
         state = state_images(self.grid, v, r, self.scales)
         with torch.inference_mode():
-            return plan(self.model, self.grid, self.P, state, self.action, self.scales, self.cem, self.rng,
-                        self.reward_map, self.sampling)
+            self.last_plan = plan(self.model, self.grid, self.P, state, self._initial_plan(), self.scales, self.cem,
+                                  self.rng)
+        return self.last_plan[:, 0]
+
+    def _initial_plan(self) -> torch.Tensor:
+        """CEM's initial mean (B, T, n_act) in m, as ``initial_mean`` says."""
+        rule = self.settings.initial_mean
+        if rule == "previous":  # μ ← a_{t−1} at every step (the paper's Algorithm 2)
+            return self.action.unsqueeze(1).expand_as(self.last_plan).contiguous()
+        if rule == "shift":  # the last plan one step on, padded with 0 (mbrl-lib's TrajectoryOptimizer)
+            return torch.cat([self.last_plan[:, 1:], torch.zeros_like(self.last_plan[:, :1])], 1)
+        return torch.zeros_like(self.last_plan)
 
     # -- learning ----------------------------------------------------------------
     def _dataset(self, scales: Scales | None = None):
@@ -124,10 +132,19 @@ class PETS(Controller):
                 torch.manual_seed(seed)
                 model = ProbabilisticEnsemble(**s.network())
             model = model.to(self.device, self.dtype)
-        losses = train_ensemble(model, x, y, self.grid.mask, s.epochs, s.batch_size, s.learning_rate, self.rng)
+        if s.model == "linear":
+            fit = fit_linear(model, x, y, self.grid.mask, s.holdout)
+        else:
+            fit = train_ensemble(model, x, y, self.grid.mask, s.epochs, s.batch_size, s.learning_rate, self.rng,
+                                 weight_decay=s.weight_decay, holdout=s.holdout, patience=s.patience)
         self.model, self.scales = model.eval(), scales
-        return {"train_loss": round(losses[-1], 5), "train_seconds": round(time.perf_counter() - t0, 3),
-                "train_samples": int(x.shape[0])}
+        out = {"train_loss": round(fit.losses[-1], 5), "train_seconds": round(time.perf_counter() - t0, 3),
+               "train_samples": int(x.shape[0]), "train_epochs": fit.epochs}
+        if fit.heldout_mse is not None:  # the held-out one-step error over the target's variance
+            variance = float((y[split(x.shape[0], s.holdout):] ** 2 * self.grid.mask).sum()
+                             / (self.grid.mask.sum() * (x.shape[0] - split(x.shape[0], s.holdout))))
+            out["heldout_nmse"] = round(fit.heldout_mse / max(variance, 1e-30), 5)
+        return out
 
 
 def state_images(grid: ActuatorGrid, commands: torch.Tensor, residuals: torch.Tensor, scales: Scales) -> torch.Tensor:
@@ -139,12 +156,6 @@ def state_images(grid: ActuatorGrid, commands: torch.Tensor, residuals: torch.Te
     increments = commands[:, :3] - commands[:, 1:]
     return torch.cat([grid.to_image(commands[:, :1]) / scales.command, grid.to_image(increments) / scales.action,
                       grid.to_image(residuals) / scales.residual], 1)
-
-
-def modal_reward_map(grid: ActuatorGrid, kl_basis: torch.Tensor) -> torch.Tensor:
-    """B⁺ of the KL basis B (n_act, n_modes), float64, laid out for the planner's ``reward_map``
-    (H·W, n_modes): flat residual images · map = their KL coefficients (m of pupil rms each)."""
-    return grid.to_image(torch.linalg.pinv(kl_basis).to(grid.mask.dtype)).flatten(-2).T.contiguous()
 
 
 def _rms(x: torch.Tensor) -> float:

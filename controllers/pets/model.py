@@ -79,6 +79,23 @@ class ProbabilisticEnsemble(nn.Module):
         logvar = self.max_logvar[member] - F.softplus(self.max_logvar[member] - logvar)
         return self.min_logvar[member] + F.softplus(logvar - self.min_logvar[member])
 
+    def scale_output(self, factor: float) -> None:
+        """Multiply the predicted mean by ``factor`` (and the variance by factor²), exactly: the
+        output convolution's mean maps, the linear skip map and the log-variance's bias and
+        bounds (the soft bounds are shift-invariant). Training fits targets in units of their
+        own rms and folds that unit in here."""
+        e, k = self.members, self.conv1.weight.shape[-2:]
+        shift = 2.0 * float(torch.log(torch.tensor(factor)))
+        with torch.no_grad():
+            self.out.weight.view(e, 2, self.hidden, *k)[:, 0] *= factor
+            self.out.bias.view(e, 2)[:, 0] *= factor
+            self.out.bias.view(e, 2)[:, 1] += shift
+            if self.width > self.hidden:
+                self.conv1.weight.view(e, self.width, self.in_channels, *k)[:, self.hidden] *= factor
+                self.conv1.bias.view(e, self.width)[:, self.hidden] *= factor
+            self.max_logvar += shift
+            self.min_logvar += shift
+
     def first_partial(self, x: torch.Tensor, channels, bias: bool = False) -> torch.Tensor:
         """First-layer pre-activation of some input channels only: x (N, E, len(channels), H, W)
         → (N, E·hidden, H, W). By linearity the full pre-activation is the sum over a

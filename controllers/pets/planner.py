@@ -6,11 +6,14 @@ is a command increment a_t (v_t = v_{t−1} + a_t), sampled as a vector (…, n_
 onto the control space with P, laid out on the grid. Each candidate action sequence
 propagates through every member (``averaged``; else particle j through member j mod E) for
 the whole horizon, r̂_{t+1} from N(μ_θ, σ²_θ)(s_t, a_t) as ``propagation`` says. Reward
-−Σ_h ‖r̂_{t+h}‖² (the paper's, on the residual voltages), or with a ``reward_map`` M
-(H·W, K) −Σ_h ‖M^T r̂_{t+h}‖² (e.g. the KL coefficients of the residual), averaged over the
-members. The elites (highest reward) refit the sampling mean and standard deviation
-(per actuator, or per KL coefficient with :class:`ModalSampling`); the final mean's first
-action is returned. Rewards are computed in normalised units (the ranking is the same).
+−Σ_h ‖r̂_{t+h}‖² (the paper's, on the residual voltages), averaged over the members, minus
+an optional action penalty λ·Σ_h ‖a_{t+h−1}‖².
+Candidates are drawn per actuator from a normal distribution truncated at ±2σ, σ starting at
+``init_std_m``; the elites (highest reward) refit its mean and variance per actuator,
+smoothed by ``alpha``, until the iterations run
+out or every σ is below ``min_std_m`` (mbrl-lib's ``CEMOptimizer``, handful-of-trials'
+``CEMOptimizer``); the final mean is the plan. Rewards are computed in normalised units (the
+ranking is the same).
 
 ``plan`` is the fast path: all members in one grouped call, the state's part of the
 first convolution computed once per member for every particle, at the second step only
@@ -33,7 +36,7 @@ from .grid import ActuatorGrid
 from .model import ProbabilisticEnsemble
 from .settings import PETSSettings
 
-__all__ = ["CEMSettings", "ModalSampling", "Scales", "cem", "cem_settings", "compile_unavailable",
+__all__ = ["CEMSettings", "Scales", "advance", "cem", "cem_settings", "compile_unavailable",
            "cpu_kernel_unavailable", "frame_reward", "plan", "plan_reference"]
 
 
@@ -46,11 +49,8 @@ class CEMSettings:
     elites: int
     iterations: int
     horizon: int
-    init_std: float  # initial sampling std of the action, in units of the action scale
-    propagation: str  # how r̂ is drawn from N(μ, σ²): particle, common, mean or expected (see _noise)
-    #: where each control step's CEM starts, for every action of the horizon: True the
-    #: previous action a_{t−1} (the paper's), False no change (0)
-    warm_start: bool
+    init_std_m: float  # the sampling std of each actuator's increment at each step's start (m)
+    propagation: str  # how r̂ is drawn from N(μ, σ²): mean or particle (see _noise)
     members: int
     #: True: each candidate action sequence propagates through every member (E particles) and
     #: is ranked by their mean reward (Chua et al.'s TS with one particle per member), so
@@ -63,7 +63,12 @@ class CEMSettings:
     #: on CPU, the reward through the compiled kernel of ``cpu_kernel.py`` (the same numbers up
     #: to float rounding; needs a C++ compiler and the settings of ``cpu_kernel_unavailable``)
     cpu_kernel: bool
-    min_std: float = 1e-3  # the sampling std's floor, in units of the action scale
+    #: μ ← α·μ + (1 − α)·(elite mean), σ² likewise (mbrl-lib's CEMOptimizer ``alpha``)
+    alpha: float = 0.1
+    #: CEM stops once every sampling std is below this (m; handful-of-trials' ``epsilon`` rule)
+    min_std_m: float = 0.0
+    #: λ of the reward −Σ_h (‖r̂_{t+h}‖² + λ·‖a_{t+h−1}‖²), both in voltage (0: the paper's)
+    action_penalty: float = 0.0
 
     @property
     def candidates(self) -> int:
@@ -75,9 +80,10 @@ def cem_settings(settings: PETSSettings) -> CEMSettings:
     size (2000 → 2001 for 3 members), so that every member propagates the same number;
     ``elites`` checked against the candidates."""
     s = settings
-    cfg = CEMSettings(-(-s.particles // s.members) * s.members, s.elites, s.iterations, s.horizon, s.init_std,
-                      propagation=s.propagation, warm_start=s.initial_mean == "previous", members=s.members,
-                      averaged=s.member_average, compiled=s.compile, cpu_kernel=s.cpu_kernel)
+    cfg = CEMSettings(-(-s.particles // s.members) * s.members, s.elites, s.iterations, s.horizon, s.init_std_m,
+                      propagation=s.propagation, members=s.members, averaged=s.member_average,
+                      compiled=s.compile, cpu_kernel=s.cpu_kernel, alpha=s.cem_alpha, min_std_m=s.min_std_m,
+                      action_penalty=s.action_penalty)
     if not s.elites <= cfg.candidates:
         raise ConfigError(f"controllers.pets: need 0 < elites ({s.elites}) ≤ candidates ({cfg.candidates}: "
                           f"{s.particles} particles{' / ' + str(s.members) + ' members' if cfg.averaged else ''})")
@@ -93,58 +99,51 @@ class Scales:
     action: float
 
 
+#: Φ(−2): samples are N(0, 1) truncated to ±2σ (mbrl-lib's ``truncated_normal_``,
+#: handful-of-trials' ``truncnorm(-2, 2)``), drawn exactly by inversion of the normal CDF
+_TAIL = 0.022750131948179195
+
+
 def _sample(mu, std, n_particles, generator, projector):
-    """Samples (B, P, T, n) ~ N(μ, σ²), projected with ``projector`` (n, n) unless None; μ, σ (B, T, n)."""
-    eps = torch.randn(mu.shape[0], n_particles, *mu.shape[1:], generator=generator,
-                      device=mu.device, dtype=mu.dtype)
+    """Samples (B, P, T, n) ~ N(μ, σ²) truncated at ±2σ, projected with ``projector`` (n, n)
+    unless None; μ, σ (B, T, n)."""
+    u = torch.rand(mu.shape[0], n_particles, *mu.shape[1:], generator=generator, device=mu.device, dtype=mu.dtype)
+    eps = torch.special.ndtri(_TAIL + u * (1 - 2 * _TAIL))
     x = mu.unsqueeze(1) + std.unsqueeze(1) * eps
     return x if projector is None else x @ projector.T
 
 
-def _refit(actions, reward, n_elites, min_std):
+def _refit(actions, reward, mu, var, n_elites, alpha):
+    """The elites' mean and (biased) variance, smoothed with the previous ones by ``alpha``."""
     elite = reward.topk(n_elites, dim=1).indices  # (B, K)
     chosen = actions.gather(1, elite[:, :, None, None].expand(-1, -1, *actions.shape[2:]))
-    return chosen.mean(1), chosen.std(1).clamp_min(min_std)
+    return (alpha * mu + (1 - alpha) * chosen.mean(1),
+            alpha * var + (1 - alpha) * chosen.var(1, unbiased=False))
 
 
-def cem(reward_fn, mu: torch.Tensor, cfg: CEMSettings, generator: torch.Generator,
-        projector: torch.Tensor | None) -> torch.Tensor:
-    """Cross-entropy maximisation of reward_fn(samples (B, P, T, n)) → (B, P) from mean μ (B, T, n)."""
-    std = torch.full_like(mu, cfg.init_std)
+def cem(reward_fn, mu: torch.Tensor, std: float, cfg: CEMSettings, generator: torch.Generator,
+        projector: torch.Tensor | None, min_std: float = 0.0) -> torch.Tensor:
+    """Cross-entropy maximisation of reward_fn(samples (B, P, T, n)) → (B, P) from mean μ
+    (B, T, n) and std ``std``, for ``cfg.iterations`` or until every std is below ``min_std``
+    (both in μ's units); returns the final mean (mbrl-lib's ``return_mean_elites``)."""
+    var = torch.full_like(mu, std ** 2)
     for _ in range(cfg.iterations):
-        actions = _sample(mu, std, cfg.candidates, generator, projector)
-        mu, std = _refit(actions, reward_fn(actions), cfg.elites, cfg.min_std)
+        if float(var.max()) < min_std ** 2:
+            break
+        actions = _sample(mu, var.sqrt(), cfg.candidates, generator, projector)
+        mu, var = _refit(actions, reward_fn(actions), mu, var, cfg.elites, cfg.alpha)
     return mu
 
 
-@dataclass(frozen=True)
-class ModalSampling:
-    """CEM sampling in KL coefficients: actions c·basisᵀ with i.i.d. coefficients c (…, K),
-    so that every mode gets the same OPD spread. ``basis`` (n_act, K) is the KL basis B
-    scaled so that unit coefficients carry the same total OPD variance as unit i.i.d.
-    voltages projected with P (the default sampling); ``inverse`` (K, n_act) its pseudo-inverse."""
-
-    basis: torch.Tensor
-    inverse: torch.Tensor
-
-    @classmethod
-    def from_kl(cls, kl_basis: torch.Tensor, dtype=torch.float32) -> "ModalSampling":
-        """From B (n_act, K), float64: mode k of projected unit voltages has variance ‖B⁺_k‖²."""
-        inverse = torch.linalg.pinv(kl_basis)
-        scale = float(inverse.pow(2).sum().div(inverse.shape[0]).sqrt())
-        return cls((kl_basis * scale).to(dtype), (inverse / scale).to(dtype))
-
-
-def _plan_first_action(reward_fn, previous_action, scales, cfg, generator, projector, sampling):
-    """CEM over normalised action sequences (B, P, T, n_act) for ``reward_fn``; the first action
-    (B, n_act) in m. ``sampling`` None: i.i.d. per actuator, projected with P; else a
-    :class:`ModalSampling`."""
-    mu = _initial_mean(previous_action, scales, cfg)
-    if sampling is None:
-        return cem(reward_fn, mu, cfg, generator, projector)[:, 0] * scales.action
-    decode = lambda c: c @ sampling.basis.T
-    mu = cem(lambda c: reward_fn(decode(c)), mu @ sampling.inverse.T, cfg, generator, None)
-    return decode(mu[:, 0]) * scales.action
+def _plan_actions(reward_fn, initial, scales, cfg, generator, projector):
+    """CEM over normalised action sequences (B, P, T, n_act), i.i.d. per actuator and projected
+    with P, for ``reward_fn`` (minus the action penalty) from the initial mean ``initial``
+    (B, T, n_act) in m; the plan (B, T, n_act) in m."""
+    std, floor = cfg.init_std_m / scales.action, cfg.min_std_m / scales.action
+    if cfg.action_penalty:  # λ‖a‖² in the rewards' normalised residual units
+        weight, plain = cfg.action_penalty * (scales.action / scales.residual) ** 2, reward_fn
+        reward_fn = lambda a: plain(a) - weight * a.pow(2).sum((-2, -1))
+    return cem(reward_fn, initial / scales.action, std, cfg, generator, projector, floor) * scales.action
 
 
 #: on CPU, one pass of the network takes about this many pixels (particles × members ×
@@ -160,7 +159,7 @@ def compile_unavailable(device) -> str | None:
     return None
 
 
-def cpu_kernel_unavailable(cfg: CEMSettings, device, modal_reward: bool, shape: tuple[int, bool, bool]) -> str | None:
+def cpu_kernel_unavailable(cfg: CEMSettings, device, shape: tuple[int, bool, bool]) -> str | None:
     """Why ``cfg.cpu_kernel`` cannot plan on ``device`` (None: it can), named by the PETS
     settings; ``shape`` (hidden maps, linear skip, predicted change) is the network's, whose
     kernel is built here if it is not yet."""
@@ -168,7 +167,6 @@ def cpu_kernel_unavailable(cfg: CEMSettings, device, modal_reward: bool, shape: 
              (f"plans {cpu_kernel.HORIZONS} steps ahead (horizon {cfg.horizon})", cfg.horizon in cpu_kernel.HORIZONS),
              (f"needs propagation = mean ({cfg.propagation})", cfg.propagation == "mean"),
              ("needs member_average = true", cfg.averaged),
-             ("needs reward = voltage", not modal_reward),
              ("replaces the network head that compile compiles: set one of the two", not cfg.compiled))
     if why := [text for text, ok in needs if not ok]:
         return "the CPU kernel " + "; ".join(why)
@@ -188,31 +186,15 @@ def _compiled_network_head():
     return torch.compile(_network_head, dynamic=False)
 
 
-def frame_reward(residual: torch.Tensor, grid: ActuatorGrid, reward_map: torch.Tensor | None = None,
-                 variance: torch.Tensor | None = None) -> torch.Tensor:
-    """One frame's reward (…,) of residual images (…, H, W): −‖r‖² over the actuators, or
-    with ``reward_map`` (H·W, K), zero off the actuators, −‖M^T r‖². With ``variance``
-    (…, H, W) its expectation for r ~ N(residual, diag(variance)): the same plus
-    −Σ_p variance_p · (the squared weights of pixel p)."""
-    if reward_map is None:
-        reward = voltage_reward(residual * grid.mask, dim=(-2, -1))
-        return reward if variance is None else reward - (variance * grid.mask.pow(2)).sum(dim=(-2, -1))
-    reward = -(residual.flatten(-2) @ reward_map).pow(2).sum(-1)
-    return reward if variance is None else reward - variance.flatten(-2) @ reward_map.pow(2).sum(-1)
-
-
-def _variance(logvar, before, predicts_change):
-    """Var r̂_{t+k} (…, H, W) for ``propagation = expected``: the step's own σ², plus, for a
-    predicted change r̂_{t+k} = r̂_{t+k−1} + Δ, the previous step's (``before``, or None)."""
-    var = torch.exp(logvar)
-    return var + before if predicts_change and before is not None else var
+def frame_reward(residual: torch.Tensor, grid: ActuatorGrid) -> torch.Tensor:
+    """One frame's reward (…,) of residual images (…, H, W): −‖r‖² over the actuators."""
+    return voltage_reward(residual * grid.mask, dim=(-2, -1))
 
 
 def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tensor, state: torch.Tensor,
-         previous_action: torch.Tensor, scales: Scales, cfg: CEMSettings, generator: torch.Generator,
-         reward_map: torch.Tensor | None = None, sampling: ModalSampling | None = None) -> torch.Tensor:
-    """First action a_t (B, n_act) in m of the CEM plan from the normalised state (B, 8, H, W);
-    ``reward_map`` as in :func:`frame_reward`, ``sampling`` as in :class:`ModalSampling`."""
+         initial: torch.Tensor, scales: Scales, cfg: CEMSettings, generator: torch.Generator) -> torch.Tensor:
+    """The CEM plan a_t … a_{t+T−1} (B, T, n_act) in m from the normalised state (B, 8, H, W)
+    and the initial mean ``initial`` (B, T, n_act), or (B, n_act) for every step, in m."""
     b, e = state.shape[0], model.members
     n = _particles_per_member(cfg, e)  # cem_settings makes it exact
     hw = (grid.n_side, grid.n_side)
@@ -225,20 +207,19 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
         hist = torch.cat([state[:, :1], zero, state[:, 1:3], zero, state[:, 4:7]], 1)
         shared.append(model.first_partial(members(hist), range(8), bias=True).unsqueeze(1))
     if cfg.cpu_kernel:
-        if why := cpu_kernel_unavailable(cfg, state.device, reward_map is not None, model.shape):
+        if why := cpu_kernel_unavailable(cfg, state.device, model.shape):
             raise ValueError(why)
         reward_fn = cpu_kernel.KernelReward(model, grid, state, shared, ratio, cfg.horizon)
-        return _plan_first_action(reward_fn, previous_action, scales, cfg, generator, projector, sampling)
+        return _plan_actions(reward_fn, _horizon(initial, cfg), scales, cfg, generator, projector)
     r_t = state[:, 4:5].unsqueeze(1)  # (B, 1, 1, H, W), the base of a predicted change
     per_loop = lambda x, c: x.view(b, c, *x.shape[1:])  # (B·c, …) ↔ (B, c, …)
     head = _compiled_network_head() if cfg.compiled else _network_head
-    expected = cfg.propagation == "expected"
 
     def chunk_reward(img, noise):  # img (B, c, E, T, H, W), noise [(B, c, E, H, W) or None] → (B, c, E)
         c = img.shape[1]
         img = img.flatten(0, 1)
         reward = torch.zeros(b * c, e, device=img.device, dtype=img.dtype)
-        nxt, var = r_t, None  # r̂_{t+k} per loop: (B, c, E, H, W) after the first step; its variance
+        nxt = r_t  # r̂_{t+k} per loop: (B, c, E, H, W) after the first step
         for k in range(cfg.horizon):
             a = img[:, :, k]
             if k == 0:
@@ -248,12 +229,11 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
                 pre = per_loop(model.first_partial(own, [0, 1, 4, 8]), c) + shared[1]
             else:  # longer horizons: the whole state per particle
                 pre = per_loop(model.first_partial(torch.cat([s, a.unsqueeze(2)], 2), range(9), bias=True), c)
-            mean, logvar = head(model, pre.flatten(0, 1), noise[k] is not None or expected)
+            mean, logvar = head(model, pre.flatten(0, 1), noise[k] is not None)
             nxt = per_loop(_next(mean, logvar, noise[k]), c) + (nxt if model.predicts_change else 0.0)
-            var = _variance(logvar, var, model.predicts_change) if expected else None
-            reward += frame_reward(nxt.flatten(0, 1), grid, reward_map, var)
+            reward += frame_reward(nxt.flatten(0, 1), grid)
             if cfg.horizon > 2:
-                s = _advance(s if k else members(state).repeat_interleave(c, 0), a, nxt.flatten(0, 1), ratio)
+                s = advance(s if k else members(state).repeat_interleave(c, 0), a, nxt.flatten(0, 1), ratio)
         return per_loop(reward, c)
 
     step = n if state.device.type == "cuda" else max(1, CPU_CHUNK_PIXELS // (e * hw[0] * hw[1]))
@@ -266,7 +246,12 @@ def plan(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tens
                   for i in range(0, n, step)]
         return _rank_reward(torch.cat(chunks, 1).flatten(0, 1), b, cfg)
 
-    return _plan_first_action(reward_fn, previous_action, scales, cfg, generator, projector, sampling)
+    return _plan_actions(reward_fn, _horizon(initial, cfg), scales, cfg, generator, projector)
+
+
+def _horizon(initial, cfg):
+    """The initial mean (B, T, n_act): ``initial`` itself, or (B, n_act) repeated over the horizon."""
+    return initial if initial.dim() == 3 else initial.unsqueeze(1).expand(-1, cfg.horizon, -1).contiguous()
 
 
 def _particles_per_member(cfg, e):
@@ -288,37 +273,28 @@ def _rank_reward(reward, b, cfg):
     return reward.mean(1).view(b, -1) if cfg.averaged else reward.view(b, -1)
 
 
-def _initial_mean(previous_action, scales, cfg):
-    mu = (previous_action / scales.action).unsqueeze(1).expand(-1, cfg.horizon, -1).contiguous()
-    return mu if cfg.warm_start else torch.zeros_like(mu)
-
-
 def _noise(b, n, e, horizon, hw, generator, like, propagation):
-    """Standard normal draws ε (B·n, E, H, W) per horizon step for r̂ = μ + σ·ε, or None
-    (``mean``, ``expected``: r̂ = μ). ``particle``: one draw per particle (Chua et al.'s trajectory sampling);
-    ``common``: one draw per loop and member shared by its n particles (common random numbers:
-    the particles' rewards then differ by their actions only)."""
-    if propagation in ("mean", "expected"):
+    """Standard normal draws ε (B·n, E, H, W) per horizon step for r̂ = μ + σ·ε, one per
+    particle (``particle``: Chua et al.'s trajectory sampling), or None (``mean``: r̂ = μ)."""
+    if propagation == "mean":
         return [None] * horizon
-    shape = (b, 1 if propagation == "common" else n, e, *hw)
-    return [torch.randn(shape, generator=generator, device=like.device, dtype=like.dtype)
-            .expand(b, n, e, *hw).reshape(b * n, e, *hw) for _ in range(horizon)]
+    return [torch.randn((b * n, e, *hw), generator=generator, device=like.device, dtype=like.dtype)
+            for _ in range(horizon)]
 
 
 def _next(mean, logvar, eps):
     return mean if eps is None else mean + torch.exp(0.5 * logvar) * eps
 
 
-def _advance(state, a, nxt, ratio):
+def advance(state, a, nxt, ratio):
     """The state (N, E, 8, H, W) one frame on: v_t = v_{t−1} + a_t, a_t and r̂_{t+1} enter first."""
     command = (state[:, :, 0] + a * ratio).unsqueeze(2)
     return torch.cat([command, a.unsqueeze(2), state[:, :, 1:3], nxt.unsqueeze(2), state[:, :, 4:7]], 2)
 
 
 def plan_reference(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: torch.Tensor, state: torch.Tensor,
-                   previous_action: torch.Tensor, scales: Scales, cfg: CEMSettings,
-                   generator: torch.Generator, reward_map: torch.Tensor | None = None,
-                   sampling: ModalSampling | None = None) -> torch.Tensor:
+                   initial: torch.Tensor, scales: Scales, cfg: CEMSettings,
+                   generator: torch.Generator) -> torch.Tensor:
     """The same plan, straightforwardly: every particle's full input through its member, one member at a time."""
     b, e = state.shape[0], model.members
     n = _particles_per_member(cfg, e)
@@ -330,16 +306,14 @@ def plan_reference(model: ProbabilisticEnsemble, grid: ActuatorGrid, projector: 
         noise = _noise(b, n, e, cfg.horizon, hw, generator, actions, cfg.propagation)
         reward = torch.zeros(b * n, e, device=actions.device, dtype=actions.dtype)
         for m in range(e):
-            s, var = state.repeat_interleave(n, 0).unsqueeze(1), None
+            s = state.repeat_interleave(n, 0).unsqueeze(1)
             for k in range(cfg.horizon):
                 a = img[:, m:m + 1, k]
                 mean, logvar = model.member_forward(m, torch.cat([s, a.unsqueeze(2)], 2)[:, 0])
                 nxt = _next(mean, logvar, None if noise[k] is None else noise[k][:, m])
                 nxt = (nxt + s[:, 0, 4] if model.predicts_change else nxt).unsqueeze(1)
-                if cfg.propagation == "expected":
-                    var = _variance(logvar, var, model.predicts_change)
-                reward[:, m] += frame_reward(nxt[:, 0], grid, reward_map, var)
-                s = _advance(s, a, nxt, ratio)
+                reward[:, m] += frame_reward(nxt[:, 0], grid)
+                s = advance(s, a, nxt, ratio)
         return _rank_reward(reward, b, cfg)
 
-    return _plan_first_action(reward_fn, previous_action, scales, cfg, generator, projector, sampling)
+    return _plan_actions(reward_fn, _horizon(initial, cfg), scales, cfg, generator, projector)

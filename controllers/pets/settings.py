@@ -11,16 +11,14 @@ from typing import Literal
 from suite.config import require
 from ..base import Settings
 
-__all__ = ["PETSSettings", "Space"]
-
-#: a space the reward or the sampling works in: ``voltage`` the actuators' voltages (the
-#: paper's), ``modal`` the KL coefficients (pupil rms in m each)
-Space = Literal["voltage", "modal"]
-
+__all__ = ["PETSSettings"]
 
 @dataclass(frozen=True)
 class PETSSettings(Settings):
-    # the dynamics model: an ensemble of small CNNs
+    # the dynamics model: an ensemble of small CNNs, or least squares of the same inputs
+    #: ``network`` the paper's CNNs trained by Gaussian NLL; ``linear`` one least-squares 3 × 3
+    #: kernel on the same inputs (the paper's §5 alternative: "a much simpler linear model")
+    model: Literal["network", "linear"] = "network"
     members: int = 3  # ensemble size
     hidden: int = 8  # feature maps of each hidden layer
     action_input: bool = True  # the action a_t is an input channel (false: its weights stay 0)
@@ -30,6 +28,9 @@ class PETSSettings(Settings):
     epochs: int = 40
     batch_size: int = 64  # samples per member and Adam step
     learning_rate: float = 1e-3  # Adam's step size
+    weight_decay: float = 3e-5  # Adam's L2 weight decay (mbrl-lib's PETS model_wd)
+    holdout: float = 0.1  # the last fraction of the window held out for early stopping
+    patience: int = 25  # epochs without a 1 % held-out improvement before training stops (mbrl-lib's)
     window_frames: int = 8000  # the last frames trained on
     reinitialise: bool = True  # a new model each episode (false: train the last one on)
     # the first episode's exploration
@@ -41,24 +42,35 @@ class PETSSettings(Settings):
     elites: int = 200
     iterations: int = 20
     horizon: int = 2  # frames planned ahead
-    init_std: float = 1.0  # the sampling std at each step's start, in units of the action scale
-    initial_mean: Literal["previous", "zero"] = "previous"  # the previous action a_{t−1} (the paper's), or 0
-    #: how r̂ is taken from N(μ, σ²): ``mean`` r̂ = μ; ``expected`` ranked by −E‖r̂‖²;
-    #: ``common`` / ``particle`` r̂ = μ + σε with one ε per member / per particle
-    propagation: Literal["mean", "expected", "common", "particle"] = "mean"
+    init_std_m: float = 600e-9  # the sampling std of each actuator's increment at each step's start (m)
+    cem_alpha: float = 0.1  # μ, σ² ← α·(old) + (1 − α)·(elites'): mbrl-lib's smoothing
+    min_std_m: float = 0.1e-9  # CEM stops once every sampling std is below this (m)
+    #: each step's initial mean: ``previous`` a_{t−1} for every step of the horizon (the
+    #: paper's), ``zero``, or ``shift`` the previous plan moved one step on, 0 at its end (the
+    #: reference codes')
+    initial_mean: Literal["previous", "zero", "shift"] = "zero"
+    #: how r̂ is taken from N(μ, σ²): ``mean`` r̂ = μ; ``particle`` r̂ = μ + σε, one ε per
+    #: particle (Chua et al.'s trajectory sampling)
+    propagation: Literal["mean", "particle"] = "mean"
+    action_penalty: float = 0.0  # λ: the reward −Σ_h (‖r̂‖² + λ‖a‖²), in voltage; 0 the paper's
     member_average: bool = True  # each candidate through every member, ranked by their mean reward
-    reward: Space = "voltage"  # −‖C·w‖² (the paper's), or −‖B⁺C·w‖² on the KL coefficients
-    sampling: Space = "voltage"  # i.i.d. per actuator projected with P (the paper's), or per KL coefficient
     # speed only: the same numbers up to float rounding
     compile: bool = False  # torch.compile of the network's head (needs a C++ compiler on CPU)
     cpu_kernel: bool = False  # the planner's reward through one compiled C++ kernel (CPU)
 
     def check(self, key):
-        for name in ("members", "hidden", "epochs", "batch_size", "window_frames", "particles", "elites",
+        for name in ("members", "hidden", "epochs", "patience", "batch_size", "window_frames", "particles", "elites",
                      "iterations", "horizon"):
             require(getattr(self, name) >= 1, f"{key}.{name}", f"must be ≥ 1, got {getattr(self, name)}")
-        for name in ("learning_rate", "init_std"):
+        for name in ("learning_rate", "init_std_m"):
             require(getattr(self, name) > 0, f"{key}.{name}", f"must be > 0, got {getattr(self, name)}")
+        require(0 <= self.holdout < 0.5, f"{key}.holdout", f"must be in [0, 0.5), got {self.holdout}")
+        require(self.weight_decay >= 0, f"{key}.weight_decay", f"must be ≥ 0, got {self.weight_decay}")
+        require(self.model == "network" or self.linear_skip, f"{key}.linear_skip",
+                "the linear model is the linear skip map: set linear_skip = true")
+        require(0 <= self.cem_alpha < 1, f"{key}.cem_alpha", f"must be in [0, 1), got {self.cem_alpha}")
+        require(self.action_penalty >= 0, f"{key}.action_penalty", f"must be ≥ 0, got {self.action_penalty}")
+        require(self.min_std_m >= 0, f"{key}.min_std_m", f"must be ≥ 0, got {self.min_std_m}")
         require(self.explore_std_m >= 0, f"{key}.explore_std_m", f"must be ≥ 0, got {self.explore_std_m}")
         require(self.integrator_gain >= 0, f"{key}.integrator_gain", f"must be ≥ 0, got {self.integrator_gain}")
 

@@ -11,7 +11,7 @@ __all__ = ["MAGNITUDES", "MISREGISTERED", "FIGURES", "table_specs", "regress_spe
 MAGNITUDES = {"mag0": 0, "mag9": 9, "mag10": 10}
 MISREGISTERED = {"mag0-mr14": 14, "mag0-mr28": 28}
 SCENARIOS = (*MAGNITUDES, *MISREGISTERED)
-CONTROLLERS = ("integrator", "lqg", "eof", "pets", "theoretical")
+CONTROLLERS = ("integrator", "lqg", "eof", "pets", "po4ao", "theoretical")
 
 #: seeds per profile; PETS costs ~14 min a run at ci on one core, so it gets one seed there,
 #: and the ci tables take it only where the paper's claims need it
@@ -19,9 +19,10 @@ _SEEDS = {"ci": range(3), "quick": range(3), "paper": range(5)}
 _PETS_SEEDS = {"ci": range(1), "quick": range(1), "paper": range(3)}
 _PETS_TABLE_SCENARIOS = {"ci": ("mag0", "mag0-mr28")}
 #: what CI's `make regress` re-runs (and `make update-reference` records): the ci tables cut
-#: to fit CI's 30 minutes on 2 cores next to the tests: seeds 0–1, PETS at mag0 only
+#: to fit CI's 30 minutes on 2 cores next to the tests: seeds 0–1, the learners (PETS one
+#: seed, ~14 min; PO4AO ~3 min a run) at mag0 only
 REGRESS_SEEDS = range(2)
-REGRESS_PETS_SCENARIOS = ("mag0",)
+REGRESS_LEARNER_SCENARIOS = {"pets": ("mag0",), "po4ao": ("mag0",)}
 
 #: figure → (scenarios, controllers); every figure draws whatever of these has a run
 FIGURES = {
@@ -48,7 +49,7 @@ def table_specs(profile: str) -> list[RunSpec]:
 def regress_specs(profile: str) -> list[RunSpec]:
     """The runs behind ``results/reference/<profile>/``: a subset of :func:`table_specs`."""
     return [sp for sp in table_specs(profile) if sp.seed in REGRESS_SEEDS
-            and (sp.controller != "pets" or sp.scenario in REGRESS_PETS_SCENARIOS)]
+            and sp.scenario in REGRESS_LEARNER_SCENARIOS.get(sp.controller, (sp.scenario,))]
 
 
 def figure_specs(figure: str, profile: str) -> list[RunSpec]:

@@ -101,7 +101,9 @@ def bench_kl(profile: str) -> dict:
 def bench_controller(name: str, profile: str, device: str, identification: int = 400,
                      frames: int = 200, budget: int = 8000, window: int = 4000) -> dict:
     """act() latency (s) per step after the switch on a live plant, plus the one-off costs:
-    identification on ``budget`` frames of telemetry (lqg) or a refit on ``window`` frames (eof)."""
+    identification on ``budget`` frames of telemetry (lqg), a refit on ``window`` frames (eof),
+    or one episode's training, model refit and policy steps (po4ao, after ``identification``
+    warm-up frames)."""
     import dataclasses
 
     from controllers.base import Observation, get_controller
@@ -111,7 +113,10 @@ def bench_controller(name: str, profile: str, device: str, identification: int =
     dev = torch.device(device)
     calib = calibrate(s)
     cls = get_controller(name)
-    settings = dataclasses.replace(cls.Settings(), gain=0.5)
+    if name == "po4ao":  # one warm-up episode, the policy built untrained: act() is one forward pass
+        settings = dataclasses.replace(cls.Settings(), integrator_gain=0.5, warmup_episodes=1, policy_steps_warmup=0)
+    else:
+        settings = dataclasses.replace(cls.Settings(), gain=0.5)
     if cls.budget_setting:
         settings = dataclasses.replace(settings, integrator_gain=0.5, identification_frames=identification)
     ctrl = cls()
@@ -129,6 +134,8 @@ def bench_controller(name: str, profile: str, device: str, identification: int =
         lat.append(time.perf_counter() - t0)
         plant.apply(v)
         plant.step()
+        if name == "po4ao" and t == identification - 1:
+            ctrl.end_episode(0)
     steps = np.array(lat[identification:])
     out = {"p50": float(np.median(steps)), "p99": float(np.percentile(steps, 99)), "one_off": None}
     telemetry = torch.randn(1, budget, calib.n_modes, generator=torch.Generator().manual_seed(0))
@@ -139,6 +146,9 @@ def bench_controller(name: str, profile: str, device: str, identification: int =
     elif name == "eof":
         fit_predictor(telemetry[:, -window:].to(dev), settings.history_frames, calib.delay_frames, settings.reg_grid)
         out["one_off"] = ("refit", time.perf_counter() - t0)
+    elif name == "po4ao":
+        ctrl.end_episode(1)
+        out["one_off"] = ("episode training", time.perf_counter() - t0)
     return out
 
 
@@ -177,7 +187,7 @@ def main(argv=None):
         print(head)
         print("-" * len(head))
         for dev in devices:
-            for name in ("integrator", "lqg", "eof"):
+            for name in ("integrator", "lqg", "eof", "po4ao"):
                 r = bench_controller(name, a.profile, dev)
                 extra = f"{r['one_off'][0]} {r['one_off'][1]:.2f} s" if r["one_off"] else ""
                 print(f"{dev:6s} {name:11s} {1e3 * r['p50']:8.3f} {1e3 * r['p99']:8.3f}  {extra}")

@@ -4,9 +4,7 @@ straightforward reference, measured in the same run on the same inputs.
 448 actuators on the 24 × 24 grid, horizon 2, float32, an untrained ensemble of 3 with the
 controller's layers (linear skip included; latency does not depend on the weights), at the
 paper's settings (2000 particles, 2001 as a multiple of the 3 members, 200 elites, 20
-iterations) and the ``quick`` profile's (1200 / 40 / 10); ``fast modal`` is the fast planner
-with ``controller.reward = "modal"`` (the KL coefficients of r̂, one matrix product more per
-step), ``compiled`` with ``controller.compile`` and ``cpu kernel`` with ``controller.cpu_kernel``
+iterations) and the ``quick`` profile's (1200 / 40 / 10); ``compiled`` with ``controller.compile`` and ``cpu kernel`` with ``controller.cpu_kernel``
 (rows left out, with the reason, where they cannot run). CUDA rows appear when a device is
 available.
 
@@ -25,7 +23,7 @@ import time
 import numpy as np
 import torch
 
-from controllers.pets.controller import PETS, modal_reward_map
+from controllers.pets.controller import PETS
 from controllers.pets.grid import ActuatorGrid
 from controllers.pets.model import ProbabilisticEnsemble
 from controllers.pets.planner import Scales, cem_settings, compile_unavailable, cpu_kernel_unavailable, plan, plan_reference
@@ -68,7 +66,7 @@ def _take_turns(steps: dict, device: torch.device, repeats: int) -> dict:
 
 def bench_planners(planners: dict, device: str, particles: int, elites: int, iterations: int, repeats: int,
                    profile="paper") -> dict:
-    """Seconds per planning step {name: (repeats,)} of each {name: (planner, settings, modal)}
+    """Seconds per planning step {name: (repeats,)} of each {name: (planner, settings)}
     (``settings``: the CEMSettings fields to change) on the calibrated actuator grid of
     ``profile``, the planners taking turns step by step."""
     dev = torch.device(device)
@@ -82,11 +80,10 @@ def bench_planners(planners: dict, device: str, particles: int, elites: int, ite
     state = torch.randn(1, 8, side, side, generator=gen, device=dev)
     prev = torch.zeros(1, calib.n_actuators, device=dev)
     cfg = cem_settings(PETSSettings(particles=particles, elites=elites, iterations=iterations))
-    modal_map = modal_reward_map(grid, calib.tensor("kl_basis", dev, torch.float64))
 
-    def step(planner, changes, modal):
+    def step(planner, changes):
         return lambda: planner(model, grid, proj, state, prev, Scales(1.0, 1.0, 1.0),
-                               dataclasses.replace(cfg, **changes), gen, modal_map if modal else None)
+                               dataclasses.replace(cfg, **changes), gen)
 
     with torch.inference_mode():
         return _take_turns({name: step(*p) for name, p in planners.items()}, dev, repeats)
@@ -154,11 +151,10 @@ def main(argv=None):
         repeats = a.repeats if dev == "cpu" else 50
         optional = {"compiled": {"compiled": True}, "cpu kernel": {"cpu_kernel": True}}
         why = {"compiled": compile_unavailable(dev),
-               "cpu kernel": cpu_kernel_unavailable(cem_settings(PETSSettings(cpu_kernel=True)), dev, False, _model().shape)}
+               "cpu kernel": cpu_kernel_unavailable(cem_settings(PETSSettings(cpu_kernel=True)), dev, _model().shape)}
         for label, particles, elites, iterations in SETTINGS:
-            planners = {"reference": (plan_reference, {}, False), "fast": (plan, {}, False),
-                        "fast modal": (plan, {}, True)}
-            planners |= {name: (plan, changes, False) for name, changes in optional.items() if why[name] is None}
+            planners = {"reference": (plan_reference, {}), "fast": (plan, {})}
+            planners |= {name: (plan, changes) for name, changes in optional.items() if why[name] is None}
             times = bench_planners(planners, dev, particles, elites, iterations, repeats)
             for name, t in times.items():
                 speed = f"{np.median(times['reference']) / np.median(t):7.2f}×"

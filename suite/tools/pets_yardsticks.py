@@ -1,0 +1,185 @@
+"""``python -m suite.tools.pets_yardsticks planner|model``: PETS's planner and its model, each
+measured against a known answer (issue 22's two yardsticks).
+
+``planner [--scenario S] [--states N] [--set controller.K=V …]``: the planner ceiling. After
+one first episode on ``S`` (ci, seed 0), on N consecutive logged states, with a linear model
+(``exact``: the noise-free delay physics r̂_{t+1} = r_t + a_{t−1}; ``fitted``: the
+least-squares model PETS's ``model = "linear"`` fits to the episode) the optimal plan of the
+reward −Σ_h ‖r̂_{t+h}‖² has a closed form (:func:`optimal_plan`: the rollout is affine in the
+actions, so the optimum is a least-squares solution). CEM at the settings the runs use plans
+from the same states, each initial-mean rule carrying its own previous plan; the table gives
+CEM's first action minus the optimum, nm rms per KL group (target: ≤ 10 nm in every group).
+
+``model [--scenarios S,S…] [--set …]``: the model quality. After the first episode of each
+scenario, the trained ensemble's one-step prediction error on the held-out split, over the
+target's mean square (NMSE), against the least-squares linear model's on the same split
+(target: ≤ 1.05 × least squares), and the number of KL modes whose linearised planner makes an
+unstable closed loop with the plant (``pets_probe --modes``; target 0).
+"""
+
+import argparse
+import copy
+
+import numpy as np
+import torch
+
+from controllers.pets.controller import PETS
+from controllers.pets.model import ProbabilisticEnsemble
+from controllers.pets.planner import Scales, advance, cem_settings, plan
+from controllers.pets.train import fit_linear, member_mse, split
+from scenarios import parse_override
+from .pets_probe import MODE_GROUPS, exact_delay_model, first_episode, linearised_planner
+
+__all__ = ["cem_error", "linear_model", "model_quality", "optimal_plan", "rollout"]
+
+RULES = ("previous", "zero", "shift")
+RCOND = 0.1  # directions of the plan that move the rollout less than this (relative) count as unseen
+
+
+def rollout(model: ProbabilisticEnsemble, state: torch.Tensor, actions: torch.Tensor, scales: Scales) -> torch.Tensor:
+    """Member-mean rollout r̂_{t+1} … r̂_{t+T} (N, E, T, H, W) from normalised states
+    (N, 8, H, W) and action images (N, T, H, W), in normalised units (what the planner's
+    reward sums, ``propagation = mean``)."""
+    e = model.members
+    s = state.unsqueeze(1).expand(-1, e, -1, -1, -1)
+    out, ratio = [], scales.action / scales.command
+    for k in range(actions.shape[1]):
+        a = actions[:, k].unsqueeze(1).expand(-1, e, -1, -1)
+        mean, _ = model(torch.cat([s, a.unsqueeze(2)], 2))
+        nxt = mean + s[:, :, 4] if model.predicts_change else mean
+        out.append(nxt)
+        s = advance(s, a, nxt, ratio)
+    return torch.stack(out, 2)
+
+
+def optimal_plan(model: ProbabilisticEnsemble, grid, basis: torch.Tensor, state: torch.Tensor, scales: Scales,
+                 horizon: int, action_penalty: float = 0.0) -> torch.Tensor:
+    """For a model that is affine in its inputs: argmax over plans a = (B·c_0, …, B·c_{T−1})
+    in the control space (``basis`` B (n_act, K)) of the planner's reward −(1/E)·Σ_e Σ_h
+    ‖r̂^e_{t+h}‖² − λ·Σ_h ‖a_{t+h}‖² (``action_penalty`` λ) from one normalised state
+    (1, 8, H, W); the plan (T, n_act) in m. The
+    rollout r̂ = c + M·z is probed column by column in float64, and z = −M⁺c is its
+    least-squares solution on the directions that move the rollout by at least ``RCOND`` of
+    the strongest one (singular values of M); the others get 0. The exact delay model has
+    singular values 1 (a_t through r̂_{t+2}) and 0 (a_t on r̂_{t+1}, a_{t+1} at T = 2); a
+    fitted one has small spurious ones instead of the 0s, along which the "optimum" would be
+    an unbounded command that cancels r̂ through the model's error."""
+    model = copy.deepcopy(model).double()
+    q = torch.linalg.qr(basis.double()).Q  # (n_act, K): an orthonormal basis of the control space, in voltage
+    t, k = horizon, q.shape[1]
+    unit = grid.to_image(q.T / scales.action)  # (K, H, W): unit voltage vectors, normalised
+    probes = torch.zeros(t * k + 1, t, *unit.shape[1:], dtype=torch.float64)
+    for h in range(t):
+        probes[1 + h * k:1 + (h + 1) * k, h] = unit
+    with torch.no_grad():
+        r = rollout(model, state.double().expand(probes.shape[0], -1, -1, -1), probes, scales)
+    r = grid.to_vector(r).flatten(1)  # (1 + T·K, E·T·n_act)
+    c, m = r[0], (r[1:] - r[0]).T
+    if action_penalty:  # rows √(E·λ)·z / s_r (z in m, r̂ in units of s_r): the members' sum plus E·λ‖a‖²
+        m = torch.cat([m, (model.members * action_penalty) ** 0.5 / scales.residual
+                       * torch.eye(t * k, dtype=m.dtype)], 0)
+        c = torch.cat([c, torch.zeros(t * k, dtype=c.dtype)])
+    z = torch.linalg.lstsq(m, -c.unsqueeze(1), rcond=RCOND, driver="gelsd").solution.view(t, k)
+    return z @ q.T
+
+
+def linear_model(ctrl: PETS) -> ProbabilisticEnsemble:
+    """The least-squares linear model (``model = "linear"``) of the controller's logged window."""
+    x, y, _ = ctrl._dataset(ctrl.scales)
+    model = ProbabilisticEnsemble(**{**ctrl.settings.network(), "linear_skip": True}).to(ctrl.device, ctrl.dtype)
+    fit_linear(model, x, y, ctrl.grid.mask, ctrl.settings.holdout)
+    return model.eval()
+
+
+def cem_error(ctrl: PETS, model: ProbabilisticEnsemble, states: int = 20, rule: str = "previous",
+              seed: int = 0) -> dict[str, float]:
+    """CEM's first action minus the closed-form optimum for ``model`` on the last ``states``
+    consecutive logged states, as nm of pupil rms per KL group (rms over the states; MODE_GROUPS) and
+    ``all``. ``rule``: the initial mean (``previous``: the logged a_{t−1}; ``shift``: CEM's own
+    previous plan one step on, padded with 0; ``zero``)."""
+    x, _, sc = ctrl._dataset(ctrl.scales)
+    basis = ctrl.calibration.tensor("kl_basis", ctrl.device, torch.float64)
+    pinv = torch.linalg.pinv(basis)
+    cfg, gen = cem_settings(ctrl.settings), torch.Generator().manual_seed(seed)
+    horizon, n_act = cfg.horizon, basis.shape[0]
+    last = torch.zeros(1, horizon, n_act, dtype=ctrl.dtype)
+    errors = []
+    for i in range(x.shape[0] - states, x.shape[0]):  # the episode's last states: the loop closed
+        state = x[i:i + 1, :8]
+        best = optimal_plan(model, ctrl.grid, basis, state, sc, horizon, cfg.action_penalty)[0]
+        if rule == "previous":
+            initial = ctrl.grid.to_vector(state[:, 1]) * sc.action  # a_{t−1}, m
+        elif rule == "shift":
+            initial = torch.cat([last[:, 1:], torch.zeros_like(last[:, :1])], 1)
+        else:
+            initial = torch.zeros(1, n_act, dtype=ctrl.dtype)
+        with torch.inference_mode():
+            last = plan(model, ctrl.grid, ctrl.P, state, initial, sc, cfg, gen)
+        errors.append((pinv @ (last[0, 0].double() - best)).numpy())
+    coefficients = np.array(errors)  # (states, K), m of pupil rms
+    group = lambda c: round(float(np.sqrt(np.square(c).sum(1).mean())) * 1e9, 1)
+    out = {f"{a}-{b or basis.shape[1]}": group(coefficients[:, a - 1:b]) for a, b in MODE_GROUPS}
+    out["all"] = group(coefficients)
+    return out
+
+
+def model_quality(ctrl: PETS) -> dict[str, float]:
+    """Held-out NMSE of the trained ensemble and of least squares on the same split (the
+    controller's ``holdout``), their ratio, and the linearised planner's unstable KL modes."""
+    x, y, _ = ctrl._dataset(ctrl.scales)
+    n_train = split(x.shape[0], ctrl.settings.holdout)
+    x_val, y_val, mask = x[n_train:], y[n_train:], ctrl.grid.mask
+    mean_square = float((y_val ** 2 * mask).sum() / (mask.sum() * y_val.shape[0]))
+    network = float(member_mse(ctrl.model, x_val, y_val, mask).mean()) / mean_square
+    linear = float(member_mse(linear_model(ctrl), x_val, y_val, mask).mean()) / mean_square
+    radius = linearised_planner(ctrl)["radius"]
+    return {"network_nmse": round(network, 4), "least_squares_nmse": round(linear, 4),
+            "ratio": round(network / linear, 3), "unstable_modes": int((radius >= 1).sum()),
+            "heldout_samples": int(x_val.shape[0])}
+
+
+def _overrides(sets, parser) -> dict:
+    out = {}
+    for o in sets:
+        if not o.startswith("controller."):
+            parser.error(f"--set {o!r}: only controller.KEY=VALUE settings")
+        out.update(parse_override(o[len("controller."):]))
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m suite.tools.pets_yardsticks")
+    p.add_argument("yardstick", choices=["planner", "model"])
+    p.add_argument("--scenario", default="mag0", help="planner: the scenario of the first episode (ci, seed 0)")
+    p.add_argument("--scenarios", default="mag0,mag9,mag10,mag0-mr28", help="model: comma-separated scenarios")
+    p.add_argument("--states", type=int, default=20, help="planner: consecutive logged states")
+    p.add_argument("--rules", default=",".join(RULES), help="planner: initial-mean rules to measure")
+    p.add_argument("--set", action="append", default=[], metavar="controller.KEY=VALUE", help="a PETS setting")
+    args = p.parse_args(argv)
+    overrides = _overrides(args.set, p)
+    if args.yardstick == "planner":
+        ctrl, _, _ = first_episode(args.scenario, overrides)
+        s = ctrl.settings
+        print(f"{args.scenario}, ci, seed 0, CEM {s.particles}/{s.elites}/{s.iterations}, σ0 {s.init_std_m * 1e9:g} nm, "
+              f"α {s.cem_alpha}, {args.states} states; CEM − optimum, nm rms per KL group")
+        models = {"exact": exact_delay_model(ctrl), "fitted": linear_model(ctrl)}
+        header = None
+        for name, model in models.items():
+            for rule in args.rules.split(","):
+                row = cem_error(ctrl, model, args.states, rule)
+                if header is None:
+                    header = "  ".join(f"{g:>6s}" for g in row)
+                    print(f"{'model':7s} {'initial':9s} {header}")
+                print(f"{name:7s} {rule:9s} " + "  ".join(f"{v:6.1f}" for v in row.values()))
+        return
+    print("one-step prediction on the held-out split of the first episode (ci, seed 0): NMSE = MSE / mean square")
+    print(f"{'scenario':10s} {'network':>8s} {'least sq.':>9s} {'ratio':>6s} {'unstable modes':>14s}")
+    for scenario in args.scenarios.split(","):
+        ctrl, _, _ = first_episode(scenario, overrides)
+        q = model_quality(ctrl)
+        print(f"{scenario:10s} {q['network_nmse']:8.4f} {q['least_squares_nmse']:9.4f} {q['ratio']:6.3f} "
+              f"{q['unstable_modes']:14d}")
+
+
+if __name__ == "__main__":
+    main()
