@@ -119,7 +119,7 @@ class RunSpec:
         scenario = self.load()
         controller_settings(cls, scenario.controllers.get(cls.name, {}), dict(self.settings))
         check_length(scenario, self.controller, self.frames)
-        return {"format": RUN_FORMAT, "code_version": code_version(), "controller_source": controller_source(cls),
+        return {"format": RUN_FORMAT, "code_version": code_version(self.controller), "controller_source": controller_source(cls),
                 "scenario": to_dict(scenario), **{k: v for k, v in asdict(self).items() if k not in ("scenario", "scenario_file")},
                 "scenario_name": self.scenario}
 

@@ -41,7 +41,7 @@ def tuning_key(scenario, controller: str) -> str:
     runs it (``code_version``: a tuning made on an older plant is not reused)."""
     cls = get_controller(controller)
     payload = {"v": TUNING_VERSION, "scenario": to_dict(scenario), "controller": controller,
-               "defaults": defaults(cls), "grid": cls.tune_grid, "code": code_version()}
+               "defaults": defaults(cls), "grid": cls.tune_grid, "code": code_version(controller)}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

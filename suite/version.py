@@ -1,19 +1,23 @@
 """``code_version``: the hash of the sources that make a run's numbers.
 
-A run's key and a tuning's key include it, so editing the plant, the calibration, the
-loop, a metric, the settings machinery or a controller makes every stored run and tuning
-stale; tools, the store, the CLI and the reports are left out (they do not change
-numbers). Scenario and profile files are not hashed here: a run's key holds the resolved
-scenario itself, so a new or edited TOML changes only the runs it describes.
+A run's key and a tuning's key include ``code_version(controller)``: the plant, the
+calibration, the loop, the metrics and the settings machinery (:data:`PLANT_SOURCES`),
+plus the files under ``controllers/`` that this controller's module imports, transitively,
+and those of the controllers whose tuned values it borrows. Editing the plant makes every
+stored run and tuning stale; editing one controller only its own (and its borrowers').
+Tools, the store, the CLI and the reports are left out (they do not change numbers).
+Scenario and profile files are not hashed here: a run's key holds the resolved scenario
+itself, so a new or edited TOML changes only the runs it describes.
 """
 
+import ast
 import functools
 import hashlib
 from importlib import metadata
 import inspect
 from pathlib import Path
 
-__all__ = ["RUN_SOURCES", "code_version", "controller_source"]
+__all__ = ["RUN_SOURCES", "PLANT_SOURCES", "code_version", "controller_files", "controller_source"]
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -21,26 +25,83 @@ ROOT = Path(__file__).resolve().parent.parent
 RUN_SOURCES = ("suite/optics", "suite/calibration", "suite/config.py", "suite/settings.py", "suite/plant.py",
                "suite/runner.py", "suite/metrics.py", "suite/contrast.py", "suite/tuning.py", "suite/threads.py", "suite/realtime.py",
                "controllers", "scenarios/__init__.py")
+#: what every run computes with, whichever controller (the loop imports ``controllers.base``)
+PLANT_SOURCES = tuple(rel for rel in RUN_SOURCES if rel != "controllers") + ("controllers/base.py",)
 _SUFFIXES = (".py", ".cpp")  # the PETS kernel's C++ source is part of its numbers
 
 
-def _files(root: Path = ROOT) -> list[Path]:
+def _files(root: Path = ROOT, sources: tuple[str, ...] = RUN_SOURCES) -> list[Path]:
     out = []
-    for rel in RUN_SOURCES:
+    for rel in sources:
         p = root / rel
         out += [p] if p.is_file() else sorted(q for q in p.rglob("*") if q.suffix in _SUFFIXES
                                               and "__pycache__" not in q.parts)
     return out
 
 
-@functools.cache
-def code_version() -> str:
-    """First 12 hex digits of the SHA-256 of every file of :data:`RUN_SOURCES` (path and bytes)."""
+def _module_file(name: str, root: Path) -> Path | None:
+    """``controllers.pets.model`` → ``controllers/pets/model.py`` (or a package's ``__init__.py``);
+    None outside ``controllers.*`` and for ``controllers`` itself, which imports every controller."""
+    if not name.startswith("controllers."):
+        return None
+    p = root.joinpath(*name.split("."))
+    return next((q for q in (p.with_suffix(".py"), p / "__init__.py") if q.is_file()), None)
+
+
+def controller_files(module: str, root: Path = ROOT) -> list[Path]:
+    """The files under ``controllers/`` that ``module`` runs: its own, every ``controllers.*``
+    module it imports at any depth (function-level imports too), their packages'
+    ``__init__.py``, and a C++ source next to a module of the same name."""
+    seen, todo = set(), [module]
+    while todo:
+        name = todo.pop()
+        if name in seen or (path := _module_file(name, root)) is None:
+            continue
+        seen.add(name)
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        parts = name.split(".")
+        todo += [".".join(parts[:i]) for i in range(2, len(parts))]  # the packages it lives in
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                todo += [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    up = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    base = ".".join(up + ([base] if base else []))
+                todo += [base] + [f"{base}.{a.name}" for a in node.names]
+    files = [p for name in seen if (p := _module_file(name, root))]
+    files += [p.with_suffix(".cpp") for p in files if p.with_suffix(".cpp").is_file()]
+    return sorted(set(files))
+
+
+def _hash(files: list[Path]) -> str:
     h = hashlib.sha256()
-    for p in _files():
+    for p in sorted(set(files)):
         h.update(str(p.relative_to(ROOT)).encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:12]
+
+
+@functools.cache
+def code_version(controller: str | None = None) -> str:
+    """First 12 hex digits of the SHA-256 (paths and bytes) of what a run of ``controller``
+    computes with: :data:`PLANT_SOURCES` and :func:`controller_files` of its module and of
+    the controllers it borrows tuned values from. ``None``: every file of :data:`RUN_SOURCES`.
+    A plugin's own code is keyed by :func:`controller_source`."""
+    if controller is None:
+        return _hash(_files())
+    from controllers.base import get_controller
+
+    files, todo, done = _files(sources=PLANT_SOURCES), [controller], set()
+    while todo:
+        name = todo.pop()
+        if name not in done:
+            done.add(name)
+            cls = get_controller(name)
+            files += controller_files(cls.__module__)
+            todo += list(cls.borrowed.values())
+    return _hash(files)
 
 
 def controller_source(cls) -> str:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from suite.version import ROOT, RUN_SOURCES, _files
+from suite.version import PLANT_SOURCES, ROOT, RUN_SOURCES, _files, controller_files
 
 PACKAGES = ("suite", "controllers", "scenarios")
 FORBIDDEN_FOR_CONTROLLERS = ("suite.plant", "suite.runner", "suite.store", "suite.telemetry", "suite.tuning",
@@ -123,3 +123,53 @@ def test_code_version_hashes_every_module_a_run_or_a_tuning_imports():
 def test_code_version_leaves_out_the_tools_and_the_rooms_that_only_read_runs(room):
     assert not {m for m in _hashed_modules() if m == room or m.startswith(room + ".")}
     assert all((ROOT / rel).exists() for rel in RUN_SOURCES)
+
+
+def _closure_without(start: list[str], stop: set[str]) -> set[str]:
+    """Like :func:`_closure`, not walking into ``stop`` (the ``controllers`` package, whose
+    ``__init__`` imports every controller for the registry)."""
+    seen, todo = set(), list(start)
+    while todo:
+        m = todo.pop()
+        if m not in seen and m not in stop:
+            seen.add(m)
+            todo += GRAPH[m]
+    return seen
+
+
+def test_the_plant_sources_hold_every_suite_module_a_run_imports():
+    needed = {m for m in _closure_without(["suite.runner", "suite.tuning"], {"controllers"})
+              if not m.startswith("controllers") or m == "controllers.base"}
+    needed -= {"suite.errors", "suite.version"}
+    plant = {_module(p) for p in _files(sources=PLANT_SOURCES) if p.suffix == ".py"}
+    assert not sorted(needed - plant), "add to suite.version.PLANT_SOURCES"
+
+
+@pytest.mark.parametrize("name", ["integrator", "lqg", "eof", "pets", "po4ao", "theoretical"])
+def test_a_controllers_files_hold_every_module_its_module_imports(name):
+    from controllers.base import get_controller
+
+    module = get_controller(name).__module__
+    needed = {m for m in _closure_without([module], {"controllers"}) if m.startswith("controllers.")}
+    hashed = {_module(p) for p in controller_files(module) if p.suffix == ".py"}
+    assert needed <= hashed, sorted(needed - hashed)
+    assert "controllers" not in hashed  # the registry's import of every controller is not a dependency
+
+
+def test_editing_one_controller_leaves_the_others_runs_valid(monkeypatch):
+    """The file set behind each ``code_version(controller)``: a PO4AO file keys PO4AO only;
+    the integrator's file keys the controllers that borrow its tuned gain; the plant keys all."""
+    import suite.version as version
+
+    monkeypatch.setattr(version, "_hash", lambda files: frozenset(str(p.relative_to(ROOT)) for p in files))
+    version.code_version.cache_clear()
+    try:
+        files = {n: version.code_version(n) for n in ("integrator", "lqg", "eof", "pets", "po4ao", "theoretical")}
+    finally:
+        version.code_version.cache_clear()
+    assert all("suite/plant.py" in f and "controllers/base.py" in f for f in files.values())
+    assert [n for n, f in files.items() if "controllers/po4ao/policy.py" in f] == ["po4ao"]
+    assert sorted(n for n, f in files.items() if "controllers/integrator.py" in f) == ["eof", "integrator", "lqg",
+                                                                                       "pets", "po4ao"]
+    assert "controllers/pets/cpu_kernel.cpp" in files["pets"]
+    assert not any("controllers/lqg.py" in files[n] for n in ("integrator", "eof", "theoretical"))
