@@ -165,12 +165,18 @@ def cmd_report(a):
     from suite import report
     from suite.store import RunStore
     store = RunStore(a.store)
+    if a.stored_only and a.what not in ("tables", "figures", *report.FIGURES):
+        raise AobenchError(f"--stored-only applies to tables and figures, not to {a.what}")
     if (a.controllers or a.skip) and a.what != "regress-runs":
         raise AobenchError(f"--controllers and --skip apply to regress-runs only, not to {a.what}")
     if a.what == "tables":
-        t = report.make_tables(a.profile, a.out, store, a.jobs, command=f"make tables PROFILE={a.profile}")
+        command = (f"aobench report tables --profile {a.profile} --stored-only" if a.stored_only
+                   else f"make tables PROFILE={a.profile}")
+        t = report.make_tables(a.profile, a.out, store, a.jobs, command=command, stored_only=a.stored_only)
         from suite.report.tables import markdown_table
         print(markdown_table(t["strehl"]) + "\n\n" + markdown_table(t["claims"]))
+        if t["not_run"]:
+            print("\nnot in the tables:\n" + markdown_table(t["not_run"]))
         print(f"wrote {a.out or f'results/tables/{a.profile}'}/")
     elif a.what in ("realtime", "fig8"):
         from suite.report.realtime import draw_fig8, make_realtime_table
@@ -182,7 +188,7 @@ def cmd_report(a):
             print(f"wrote {a.out or f'results/tables/{a.profile}'}/realtime.csv")
     elif a.what in ("figures", *report.FIGURES):
         figs = list(report.FIGURES) if a.what == "figures" else [a.what]
-        for p in report.make_figures(figs, a.profile, a.out, store, a.jobs):
+        for p in report.make_figures(figs, a.profile, a.out, store, a.jobs, stored_only=a.stored_only):
             print(f"wrote {p}")
     elif a.what == "regress":
         passed, diff = report.regress(a.profile, a.reference, store, a.jobs)
@@ -333,6 +339,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="regress-runs: only these controllers' runs (space or comma separated)")
     sp.add_argument("--skip", nargs="+", default=None, metavar="CONTROLLER",
                     help="regress-runs: leave these controllers' runs out")
+    sp.add_argument("--stored-only", action="store_true",
+                    help="tables, figures: from the stored runs only, nothing runs; the rest listed as not run yet")
     sp.set_defaults(func=cmd_report)
 
     sp = sub.add_parser("compare", help="controllers (or stored runs) side by side, with paired differences")

@@ -115,7 +115,8 @@ class RunSpec:
         if not 1 <= self.threads <= 1024:
             raise AobenchError(f"--threads {self.threads}: must be ≥ 1")
         self.check_realtime()
-        resolve_device(self.device)
+        if self.device != "cuda" and not self.device.startswith("cuda:"):  # a CUDA run's key is known
+            resolve_device(self.device)  # on any machine (to read it); an unknown name fails here
         scenario = self.load()
         controller_settings(cls, scenario.controllers.get(cls.name, {}), dict(self.settings))
         check_length(scenario, self.controller, self.frames)
@@ -359,6 +360,8 @@ class RunStore:
         key = spec.key()
         if not force and self.has(spec):
             return self._reused(self.load(key))
+        from .runner import resolve_device
+        resolve_device(spec.device)  # a CUDA run not stored needs a CUDA device here
         with self._lock(key, exclusive=True):
             if not force and self.has(spec):  # computed by another process while this one waited
                 return self._reused(self._read(key))

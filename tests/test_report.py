@@ -173,3 +173,45 @@ def test_regress_runs_computes_only_the_named_controllers_runs(monkeypatch, tmp_
         report.regress_runs("ci", None, ["pid"], RunStore(tmp_path))
     with pytest.raises(AobenchError, match="no runs left"):
         report.regress_runs("ci", ["pets"], ["pets"], RunStore(tmp_path))
+
+
+class _Stored:
+    """A store that holds exactly the given keys."""
+
+    def __init__(self, *specs):
+        self.keys = {sp.key() for sp in specs}
+
+    def has(self, sp):
+        return sp.key() in self.keys
+
+
+def test_a_gpu_run_runs_on_cuda_reads_a_stored_run_or_is_listed_as_needing_a_gpu():
+    import dataclasses
+
+    from suite.report.plan import NEEDS_GPU, NOT_RUN_YET, available
+    pets = RunSpec("mag0", "pets", "paper", 0)
+    on_gpu = dataclasses.replace(pets, device="cuda")
+    integ = RunSpec("mag0", "integrator", "paper", 0)
+    assert available([pets, integ], _Stored(), cuda=False) == ([integ], [(on_gpu, NEEDS_GPU)])
+    assert available([pets], _Stored(), cuda=True) == ([on_gpu], [])
+    assert available([pets], _Stored(pets), cuda=False) == ([pets], [])  # a CPU run made by hand
+    assert available([pets], _Stored(pets, on_gpu), cuda=False) == ([on_gpu], [])  # the GPU's first
+    ci = RunSpec("mag0", "pets", "ci", 0)
+    assert available([ci], _Stored(), cuda=False) == ([ci], [])  # only GPU_RUNS' profiles
+    assert available([integ, ci], _Stored(ci), stored_only=True, cuda=False) == ([ci], [(integ, NOT_RUN_YET)])
+
+
+def test_the_tables_list_what_they_leave_out(monkeypatch, tmp_path):
+    import suite.report as report
+    from suite.report.plan import not_run_rows
+    specs = [RunSpec(s, "pets", "paper", k) for s in ("mag0", "mag9") for k in (0, 1, 2)]
+    specs += [RunSpec("mag0", "integrator", "paper", k) for k in (0, 3)]
+    monkeypatch.setattr(report, "ensure", lambda specs, store, jobs, progress: {})
+    monkeypatch.setattr("torch.cuda.is_available", lambda: False)
+    t = report.make_tables("paper", tmp_path, _Stored(), specs=specs, stored_only=True, progress=False)
+    rows = {(r["scenario"], r["controller"]): (r["seeds"], r["runs"], r["reason"]) for r in t["not_run"]}
+    assert rows == {("mag0", "pets"): ("0-2", 3, "needs a GPU"), ("mag9", "pets"): ("0-2", 3, "needs a GPU"),
+                    ("mag0", "integrator"): ("0,3", 2, "not run yet (--stored-only)")}
+    assert "| mag0 | pets | 0-2 | 3 | needs a GPU |" in (tmp_path / "summary.md").read_text()
+    assert (tmp_path / "not_run.csv").read_text().count("\n") == 4
+    assert not_run_rows([]) == []

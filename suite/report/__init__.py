@@ -12,7 +12,7 @@ from pathlib import Path
 from ..errors import AobenchError
 from ..store import RunStore
 from .figures import FIGURE_FILES, draw
-from .plan import FIGURES, ensure, figure_specs, regress_specs, table_specs
+from .plan import FIGURES, available, ensure, figure_specs, not_run_rows, regress_specs, table_specs
 from .regress import compare, format_diff
 from .tables import TABLES, build_tables, read_table, write_tables
 
@@ -21,22 +21,25 @@ __all__ = ["make_figures", "make_tables", "regress", "regress_runs", "update_ref
 PRODUCTS = ("tables", "figures", *FIGURES, "fig8", "realtime", "regress", "regress-runs", "update-reference")
 
 
-def make_figures(figures, profile: str, out_dir=None, store=None, jobs=None, progress=True) -> list[Path]:
-    """Run what the figures need (only what is missing), then draw them."""
+def make_figures(figures, profile: str, out_dir=None, store=None, jobs=None, progress=True,
+                 stored_only=False) -> list[Path]:
+    """Run what the figures need (only what is missing; nothing with ``stored_only``), then
+    draw them from what there is."""
     store = store or RunStore()
     out_dir = Path(out_dir or f"results/figures/{profile}")
     specs = list({sp.key(): sp for f in figures for sp in figure_specs(f, profile)}.values())
-    runs = ensure(specs, store, jobs, progress)
+    runs = ensure(available(specs, store, stored_only)[0], store, jobs, progress)
     return [draw(f, runs, profile, out_dir) for f in figures]
 
 
 def make_tables(profile: str, out_dir=None, store=None, jobs=None, progress=True, command="make tables",
-                specs=None) -> dict:
-    """Run what the tables need (``specs``, default :func:`table_specs`), write
-    ``<out_dir>/*.csv`` and ``summary.md``; the tables."""
+                specs=None, stored_only=False) -> dict:
+    """Run what the tables need (``specs``, default :func:`table_specs`; with ``stored_only``
+    nothing runs), write ``<out_dir>/*.csv`` and ``summary.md``; the tables, with
+    ``not_run``: the runs left out and why (:func:`suite.report.plan.available`)."""
     store = store or RunStore()
-    runs = ensure(specs if specs is not None else table_specs(profile), store, jobs, progress)
-    tables = build_tables(runs)
+    keep, left = available(specs if specs is not None else table_specs(profile), store, stored_only)
+    tables = {**build_tables(ensure(keep, store, jobs, progress)), "not_run": not_run_rows(left)}
     from .tables import check_claims
     write_tables(tables, out_dir or f"results/tables/{profile}", profile, command)
     return {**tables, "claims": check_claims(tables)}

@@ -1,12 +1,13 @@
 """Which runs the tables and each figure need, per profile (seed 0 draws the curves and maps)."""
 
+import dataclasses
 import sys
 
 from ..store import RunSpec, RunStore
 from ..sweep import sweep
 
-__all__ = ["MAGNITUDES", "MISREGISTERED", "FIGURES", "table_specs", "regress_specs", "figure_specs", "seeds_for",
-           "ensure"]
+__all__ = ["MAGNITUDES", "MISREGISTERED", "FIGURES", "GPU_RUNS", "table_specs", "regress_specs", "figure_specs",
+           "seeds_for", "available", "ensure", "not_run_rows"]
 
 MAGNITUDES = {"mag0": 0, "mag9": 9, "mag10": 10}
 MISREGISTERED = {"mag0-mr14": 14, "mag0-mr28": 28}
@@ -23,6 +24,10 @@ _PETS_TABLE_SCENARIOS = {"ci": ("mag0", "mag0-mr28")}
 #: seed, ~14 min; PO4AO ~3 min a run) at mag0 only
 REGRESS_SEEDS = range(2)
 REGRESS_LEARNER_SCENARIOS = {"pets": ("mag0",), "po4ao": ("mag0",)}
+#: controllers whose runs at a profile need a GPU: PETS at paper size plans ~2 s a step on
+#: 2 CPU cores (docs/PERFORMANCE.md), ~9 h for its 16 000 frames
+GPU_RUNS = {"paper": ("pets",)}
+NEEDS_GPU, NOT_RUN_YET = "needs a GPU", "not run yet (--stored-only)"
 
 #: figure → (scenarios, controllers); every figure draws whatever of these has a run
 FIGURES = {
@@ -57,6 +62,45 @@ def figure_specs(figure: str, profile: str) -> list[RunSpec]:
     scenarios, controllers = FIGURES[figure]
     return [RunSpec(s, c, profile, seed) for s in scenarios for c in controllers
             for seed in (seeds_for(c, profile) if figure == "fig4" else (0,))]
+
+
+def available(specs: list[RunSpec], store: RunStore, stored_only: bool = False,
+              cuda: bool | None = None) -> tuple[list[RunSpec], list[tuple[RunSpec, str]]]:
+    """The specs to run or read, and those left out with the reason. A run of :data:`GPU_RUNS`
+    runs on CUDA where there is one; without, its stored CUDA run is read, or else a stored
+    CPU run of the same spec (made by hand, e.g. ``aobench run mag0 pets --profile paper``),
+    or it is left out as "needs a GPU". ``stored_only``: nothing runs; what is not stored
+    is left out as "not run yet"."""
+    if cuda is None:
+        import torch
+        cuda = torch.cuda.is_available()
+    keep, left = [], []
+    for sp in specs:
+        if sp.controller in GPU_RUNS.get(sp.profile, ()):
+            on_gpu = dataclasses.replace(sp, device="cuda")
+            sp = on_gpu if cuda or store.has(on_gpu) or not store.has(sp) else sp
+            if sp.device == "cuda" and not cuda and not store.has(sp):
+                left.append((sp, NEEDS_GPU))
+                continue
+        if stored_only and not store.has(sp):
+            left.append((sp, NOT_RUN_YET))
+        else:
+            keep.append(sp)
+    return keep, left
+
+
+def not_run_rows(left: list[tuple[RunSpec, str]]) -> list[dict]:
+    """The left-out runs as table rows: scenario, controller, seeds (e.g. "0-2"), reason."""
+    groups = {}
+    for sp, why in left:
+        groups.setdefault((sp.scenario, sp.controller, why), []).append(sp.seed)
+    rows = []
+    for (scen, ctrl, why), seeds in sorted(groups.items()):
+        seeds = sorted(seeds)
+        span = f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 1 \
+            else ",".join(map(str, seeds))
+        rows.append({"scenario": scen, "controller": ctrl, "seeds": span, "runs": len(seeds), "reason": why})
+    return rows
 
 
 def ensure(specs: list[RunSpec], store: RunStore, jobs=None, progress=True) -> dict:

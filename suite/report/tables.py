@@ -12,6 +12,8 @@ learning.csv  learners: frames to pass the tuned integrator's mean episode rewar
 latency.csv   controller, device: median over runs of the per-run p50 / p99 (ms)
 contrast.csv  scenario, controller: mean raw contrast in the separation bands (λ/D at
               paper size, scaled by the control radius N_subap/2 for other sizes)
+not_run.csv   the planned runs that are not in the tables: scenario, controller, seeds, reason
+              ("needs a GPU", or "not run yet" for tables made with ``--stored-only``)
 """
 
 import csv
@@ -183,8 +185,10 @@ def write_tables(tables: dict, out_dir, profile: str, command: str) -> list[Path
         p.write_text(csv_text(rows))
         paths.append(p)
     md = [f"# Result tables, `{profile}` profile", "", f"Made by `{command}` from the run store.", ""]
-    for name, rows in {**tables, "claims": claims}.items():
-        md += [f"## {name}", "", markdown_table(rows), ""]
+    order = ["strehl", "not_run", *(n for n in tables if n not in ("strehl", "not_run"))]
+    for name, rows in {**{n: tables[n] for n in order if n in tables}, "claims": claims}.items():
+        empty = "every planned run is in the tables" if name == "not_run" else None
+        md += [f"## {name}", "", markdown_table(rows) if rows or not empty else empty, ""]
     p = out / "summary.md"
     p.write_text("\n".join(md))
     return [*paths, p]
