@@ -8,7 +8,7 @@ from filterpy.kalman import KalmanFilter
 
 from controllers.ar2 import AR2Model, autocovariance, identify_ar2, spectral_radius
 from controllers.lqg import delay_control_gain, kalman_filter_gain, kalman_update, transition_matrix
-from controllers.riccati import kalman_gain, solve_dare
+from controllers.riccati import solve_dare
 
 
 def simulate_ar2(a, q, r, frames, seed=0, burn=500):

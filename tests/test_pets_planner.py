@@ -9,7 +9,6 @@ import torch
 
 from _pets import GRID, SIDE, ensemble, planner_settings
 from controllers.pets import planner
-from controllers.pets.grid import ActuatorGrid
 from controllers.pets.planner import Scales, _noise, _sample, cem, plan, plan_reference
 from scenarios import load_scenario
 from suite.calibration import calibrate

@@ -4,7 +4,6 @@
 import pytest
 import torch
 
-from controllers.base import Observation
 from controllers.pseudo_open_loop import CommandHistory, PseudoOpenLoop
 from controllers.predictive import ModalTelemetry
 from scenarios import load_scenario
