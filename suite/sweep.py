@@ -1,8 +1,10 @@
 """Sweeps: scenarios × controllers × seeds through the run store, locally or on Dask.
 
 Stored runs are skipped, so a killed sweep restarted does only what is missing. The
-tuned values the runs need are computed first, once each, so parallel runs do not
-tune the same gain twice. A failed run is reported and does not stop the others; on the
+tuned values the runs need are computed once each, each before the runs that need it (so
+parallel runs do not tune the same gain twice), and a run starts as soon as its own
+tunings are done, ahead of the tunings still waiting: a long sweep stores its first runs
+after its first tunings, not after all of them. A failed run is reported and does not stop the others; on the
 local backend each run has its own worker process, so a worker killed (for memory, say)
 costs only its run, and the workers die with the sweep's process.
 
@@ -55,22 +57,22 @@ def expand(scenarios, controllers, seeds, profile="ci", **spec_fields) -> list[R
     return [RunSpec(s, c, profile, seed, **spec_fields) for s in scenarios for c in controllers for seed in seeds]
 
 
-def _tunings(specs) -> list[tuple]:
-    """Unique (scenario, profile, overrides, controller to tune, device) the runs will ask for."""
+def _run_tunings(sp: RunSpec) -> list[tuple]:
+    """The (scenario, profile, overrides, controller to tune, device) that one run asks for."""
     from controllers.base import get_controller
     from .settings import controller_settings, tuned_placeholders
-    need = []
-    for sp in specs:
-        cls = get_controller(sp.controller)
-        try:
-            settings = controller_settings(cls, sp.load().controllers.get(cls.name, {}), sp.settings)
-        except AobenchError:
-            continue  # the run fails on its own and is reported with the others
-        for name in dict.fromkeys(tuned_placeholders(cls, settings).values()):
-            t = (sp.scenario, sp.profile, sp.overrides, name, sp.device)
-            if t not in need:
-                need.append(t)
-    return need
+    cls = get_controller(sp.controller)
+    try:
+        settings = controller_settings(cls, sp.load().controllers.get(cls.name, {}), sp.settings)
+    except AobenchError:
+        return []  # the run fails on its own and is reported with the others
+    return [(sp.scenario, sp.profile, sp.overrides, name, sp.device)
+            for name in dict.fromkeys(tuned_placeholders(cls, settings).values())]
+
+
+def _tunings(specs) -> list[tuple]:
+    """Unique tunings the runs will ask for, in the order of the runs that first need them."""
+    return list(dict.fromkeys(t for sp in specs for t in _run_tunings(sp)))
 
 
 def _cost_rank(spec: RunSpec) -> int:
@@ -154,15 +156,21 @@ class _LocalPool:
         self._saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
         os.environ.update({k: str(threads) for k in _BLAS_THREADS})  # the spawned workers inherit it
 
-    def submit(self, fn, *args, gpu=False):
+    def submit(self, fn, *args, gpu=False, first=False):
+        """Queue a task; ``first`` ahead of those queued without it."""
         from concurrent.futures import Future
         fut = Future()
-        self.queue.append((fut, fn, args))
+        at = sum(1 for q in self.queue if q[3]) if first else len(self.queue)
+        self.queue.insert(at, (fut, fn, args, first))
         return fut
+
+    def first_done(self, futures):
+        """One of ``futures`` once it is done (running the queue meanwhile)."""
+        return next(self.as_completed(futures))
 
     def _start(self):
         while self.queue and len(self.running) < self.jobs:
-            fut, fn, args = self.queue.pop(0)
+            fut, fn, args, _ = self.queue.pop(0)
             mine, theirs = self.ctx.Pipe(duplex=False)
             proc = self.ctx.Process(target=_work, args=(theirs, fn, args), daemon=True)
             proc.start()
@@ -216,12 +224,13 @@ class _DaskPool:
                                         resources=_local_gpu_resources(), silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
 
-    def submit(self, fn, *args, gpu=False):
-        return self.client.submit(fn, *args, pure=False, resources={"GPU": 1} if gpu else None)
+    def submit(self, fn, *args, gpu=False, first=False):
+        return self.client.submit(fn, *args, pure=False, resources={"GPU": 1} if gpu else None,
+                                  priority=1 if first else 0)
 
-    def as_completed(self, futures):
-        from distributed import as_completed
-        return as_completed(futures)
+    def first_done(self, futures):
+        from distributed import wait
+        return next(iter(wait(futures, return_when="FIRST_COMPLETED").done))
 
     def close(self):
         self.client.close()
@@ -234,16 +243,38 @@ def _local_gpu_resources():
     return {"GPU": 1} if torch.cuda.is_available() else None
 
 
-def _drain(pool, futures: dict, desc: str, progress: bool, on_done, on_fail):
-    bar = tqdm(total=len(futures), desc=desc, unit="run", disable=None if progress else True)
-    for fut in pool.as_completed(list(futures)):
-        label = futures[fut]
+def _run_all(pool, todo: list[RunSpec], store_root: str, force: bool, progress: bool, report: "SweepReport"):
+    """The tunings, then each run as soon as the tunings it needs are done (a failed tuning
+    counts as done: its runs then fail or tune on their own), submitted ahead of the tunings
+    still queued. One progress bar over both."""
+    needs = [set(_run_tunings(sp)) for sp in todo]
+    tunings = _tunings(todo)
+    pending = {pool.submit(tune_task, *t, gpu=t[-1].startswith("cuda")): ("tune", t) for t in tunings}
+    tuned, waiting = set(), list(range(len(todo)))
+    bar = tqdm(total=len(tunings) + len(todo), desc="sweep", unit="task", disable=None if progress else True)
+
+    def release():
+        for i in [i for i in waiting if needs[i] <= tuned]:
+            waiting.remove(i)
+            sp = todo[i]
+            pending[pool.submit(run_task, sp, store_root, force, gpu=sp.device.startswith("cuda"), first=True)] = ("run", sp)
+
+    release()
+    while pending:
+        fut = pool.first_done(list(pending))
+        kind, what = pending.pop(fut)
+        label = "tune " + "/".join(what[:2] + what[3:4]) if kind == "tune" else what.label()
         try:
-            on_done(fut.result())
-        except Exception as e:  # one failed run is reported, the others go on
+            result = fut.result()
+            if kind == "run":
+                report.done.append(result)
+        except Exception as e:  # one failed task is reported, the others go on
             msg = str(e) if isinstance(e, (WorkerFailed, WorkerDied)) else f"{type(e).__name__}: {e}"
-            on_fail(label, msg)
+            report.failed.append((label, msg))
             bar.write(f"failed: {label}: {msg}", file=sys.stderr)
+        if kind == "tune":
+            tuned.add(what)
+            release()
         bar.update()
     bar.close()
 
@@ -274,13 +305,7 @@ def sweep(specs: list[RunSpec], store_root=None, jobs: int | None = None, backen
     threads = _threads(jobs) if backend == "local" or not address else 1
     pool = _LocalPool(jobs, threads) if backend == "local" else _DaskPool(jobs, address)
     try:
-        tunings = {pool.submit(tune_task, *t, gpu=t[-1].startswith("cuda")): "tune " + "/".join(t[:2] + t[3:4])
-                   for t in _tunings(todo)}
-        if tunings:
-            _drain(pool, tunings, "tuning", progress, lambda r: None, lambda label, msg: report.failed.append((label, msg)))
-        runs = {pool.submit(run_task, sp, str(store.root), force, gpu=sp.device.startswith("cuda")): sp.label()
-                for sp in todo}
-        _drain(pool, runs, "sweep", progress, report.done.append, lambda label, msg: report.failed.append((label, msg)))
+        _run_all(pool, todo, str(store.root), force, progress, report)
     finally:
         pool.close()
     store.sync_index()

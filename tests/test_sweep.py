@@ -44,6 +44,18 @@ def test_a_failed_run_is_reported_and_the_others_finish(tmp_path):
     assert again.reused == [specs[0].label()] and not again.done
 
 
+def test_a_run_starts_once_its_own_tunings_are_done(tmp_path, monkeypatch):
+    """With one job the sweep interleaves: mag0's tuning, mag0's run, mag9's tuning, mag9's
+    run (not every tuning first), so a long sweep stores runs from its first tunings on."""
+    monkeypatch.setenv("AOBENCH_CACHE", str(tmp_path / "cache"))  # nothing tuned yet
+    specs = expand(["mag0", "mag9"], ["integrator"], [0], frames=60)  # gain 0: tuned per scenario
+    rep = sweep(specs, tmp_path / "store", jobs=1, progress=False)
+    assert not rep.failed and len(rep.done) == 2
+    tuned = {f.name.split("-ci-")[0]: f.stat().st_mtime for f in (tmp_path / "cache" / "tuning").glob("*.json")}
+    created = {r["scenario"]: r["created"] for r in RunStore(tmp_path / "store").query()}
+    assert tuned["mag0"] < created["mag0"] < tuned["mag9"] < created["mag9"]
+
+
 def _complete(run) -> bool:
     json.loads((run.path / "summary.json").read_text())
     assert run.frames["residual_rms_m"].shape[1] == 160
