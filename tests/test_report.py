@@ -71,6 +71,7 @@ def test_claims_are_checked_honestly():
     assert claims["pets converges by about 4000 frames at mag0"] == "holds"
     assert claims["lqg beats the integrator at mag0 (suite)"] == "holds"
     assert claims["the theoretical limit is the best at mag9 (suite)"] == "holds"
+    assert claims["po4ao beats the integrator at mag10 (suite)"] == "not measured"  # no po4ao runs here
 
 
 def test_a_claim_holds_only_when_the_paired_interval_is_above_zero():

@@ -24,8 +24,9 @@ FIGURE_FILES = {"fig2": "fig2_learning_curves.png", "fig3": "fig3_actuator_time_
                 "fig4": "fig4_strehl_vs_magnitude.png", "fig5": "fig5_contrast_magnitudes.png",
                 "fig6": "fig6_learning_curves_mr.png", "fig7": "fig7_contrast_mr.png"}
 COLORS = {"integrator": "tab:blue", "lqg": "tab:green", "eof": "tab:purple", "pets": "tab:red",
-          "theoretical": "black"}
-LEARNERS = ("lqg", "eof", "pets")
+          "po4ao": "tab:orange", "theoretical": "black"}
+DRAWN = tuple(COLORS)  # every figure draws whichever of these has runs
+LEARNERS = ("lqg", "eof", "pets", "po4ao")
 REWARD_UNIT = 1e12  # m² → µm²
 
 
@@ -92,7 +93,7 @@ def fig6(runs, profile):
 def fig3(runs, profile, frames=200):
     fig, ax = plt.subplots(figsize=(9, 3.8))
     act = None
-    for ctrl in ("integrator", "lqg", "eof", "pets", "theoretical"):
+    for ctrl in DRAWN:
         rs = runs.get(("mag0", ctrl), [])
         if not rs:
             continue
@@ -113,7 +114,7 @@ def fig3(runs, profile, frames=200):
 def fig4(runs, profile):
     fig, ax = plt.subplots(figsize=(6, 4.2))
     mags = list(MAGNITUDES.values())
-    for ctrl in ("integrator", "lqg", "eof", "pets", "theoretical"):
+    for ctrl in DRAWN:
         pts = []
         for scen, mag in MAGNITUDES.items():
             rs = runs.get((scen, ctrl), [])
@@ -135,7 +136,7 @@ def fig4(runs, profile):
 
 
 def _fig_contrast(runs, scenarios, titles, profile, suptitle):
-    ctrls = [c for c in ("integrator", "lqg", "eof", "pets", "theoretical")
+    ctrls = [c for c in DRAWN
              if any(runs.get((s, c)) and runs[(s, c)][0].contrast is not None for s in scenarios)]
     fig, axes = plt.subplots(len(scenarios), len(ctrls) + 1, figsize=(2.6 * (len(ctrls) + 1) + 2, 2.7 * len(scenarios)),
                              squeeze=False, layout="constrained")

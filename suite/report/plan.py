@@ -24,8 +24,8 @@ _PETS_TABLE_SCENARIOS = {"ci": ("mag0", "mag0-mr28")}
 #: seed, ~14 min; PO4AO ~3 min a run) at mag0 only
 REGRESS_SEEDS = range(2)
 REGRESS_LEARNER_SCENARIOS = {"pets": ("mag0",), "po4ao": ("mag0",)}
-#: controllers whose runs at a profile need a GPU: PETS at paper size plans ~2 s a step on
-#: 2 CPU cores (docs/PERFORMANCE.md), ~9 h for its 16 000 frames
+#: controllers whose runs at a profile need a GPU: PETS at paper size plans 1.1–4.6 s a step on
+#: 2 CPU cores (docs/PERFORMANCE.md), 6–21 h for its 16 000 frames and 20 retrainings
 GPU_RUNS = {"paper": ("pets",)}
 NEEDS_GPU, NOT_RUN_YET = "needs a GPU", "not run yet (--stored-only)"
 

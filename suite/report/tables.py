@@ -33,7 +33,7 @@ TABLES = ("strehl", "paired", "learning", "latency", "contrast")
 #: (scenario, controller, baseline scenario, baseline) of every "X beats Y" claim
 CLAIM_PAIRS = (*((s, "pets", s, "integrator") for s in ("mag0", "mag9", "mag10")),
                ("mag0-mr28", "pets", "mag0", "integrator"),
-               *((s, c, s, "integrator") for c in ("lqg", "eof") for s in ("mag0", "mag10", "mag0-mr28")))
+               *((s, c, s, "integrator") for c in ("lqg", "eof", "po4ao") for s in ("mag0", "mag10", "mag0-mr28")))
 
 
 def _interval_label(stat: dict) -> str:
@@ -254,7 +254,7 @@ def check_claims(tables: dict) -> list[dict]:
     claim("pets converges by about 4000 frames at mag0",
           None if budget is None else (f is not None and f <= 4000), f"frames to converge {f}, budget {budget}")
     beats("under 28 % MR pets beats the integrator without MR", "mag0-mr28", "pets", "mag0")
-    for ctrl in ("lqg", "eof"):
+    for ctrl in ("lqg", "eof", "po4ao"):
         for scen in ("mag0", "mag10", "mag0-mr28"):
             beats(f"{ctrl} beats the integrator at {scen} (suite)", scen, ctrl, scen)
     best = {}
