@@ -70,10 +70,6 @@ def _run_tunings(sp: RunSpec) -> list[tuple]:
             for name in dict.fromkeys(tuned_placeholders(cls, settings).values())]
 
 
-def _tunings(specs) -> list[tuple]:
-    """Unique tunings the runs will ask for, in the order of the runs that first need them."""
-    return list(dict.fromkeys(t for sp in specs for t in _run_tunings(sp)))
-
 
 def _cost_rank(spec: RunSpec) -> int:
     """0 for PETS (minutes a run), 1 for the other learners, 2 for the rest."""
@@ -247,15 +243,15 @@ def _run_all(pool, todo: list[RunSpec], store_root: str, force: bool, progress: 
     """The tunings, then each run as soon as the tunings it needs are done (a failed tuning
     counts as done: its runs then fail or tune on their own), submitted ahead of the tunings
     still queued. One progress bar over both."""
-    needs = [set(_run_tunings(sp)) for sp in todo]
-    tunings = _tunings(todo)
+    waiting = {i: _run_tunings(sp) for i, sp in enumerate(todo)}  # run → the tunings it needs
+    tunings = list(dict.fromkeys(t for need in waiting.values() for t in need))  # in the order runs first need them
     pending = {pool.submit(tune_task, *t, gpu=t[-1].startswith("cuda")): ("tune", t) for t in tunings}
-    tuned, waiting = set(), list(range(len(todo)))
+    tuned = set()
     bar = tqdm(total=len(tunings) + len(todo), desc="sweep", unit="task", disable=None if progress else True)
 
     def release():
-        for i in [i for i in waiting if needs[i] <= tuned]:
-            waiting.remove(i)
+        for i in [i for i, need in waiting.items() if tuned.issuperset(need)]:
+            del waiting[i]
             sp = todo[i]
             pending[pool.submit(run_task, sp, store_root, force, gpu=sp.device.startswith("cuda"), first=True)] = ("run", sp)
 

@@ -78,9 +78,10 @@ def available(specs: list[RunSpec], store: RunStore, stored_only: bool = False,
     for sp in specs:
         if sp.controller in GPU_RUNS.get(sp.profile, ()):
             on_gpu = dataclasses.replace(sp, device="cuda")
-            sp = on_gpu if cuda or store.has(on_gpu) or not store.has(sp) else sp
-            if sp.device == "cuda" and not cuda and not store.has(sp):
-                left.append((sp, NEEDS_GPU))
+            if cuda or store.has(on_gpu):
+                sp = on_gpu
+            elif not store.has(sp):
+                left.append((on_gpu, NEEDS_GPU))
                 continue
         if stored_only and not store.has(sp):
             left.append((sp, NOT_RUN_YET))

@@ -185,10 +185,10 @@ def write_tables(tables: dict, out_dir, profile: str, command: str) -> list[Path
         p.write_text(csv_text(rows))
         paths.append(p)
     md = [f"# Result tables, `{profile}` profile", "", f"Made by `{command}` from the run store.", ""]
-    order = ["strehl", "not_run", *(n for n in tables if n not in ("strehl", "not_run"))]
-    for name, rows in {**{n: tables[n] for n in order if n in tables}, "claims": claims}.items():
-        empty = "every planned run is in the tables" if name == "not_run" else None
-        md += [f"## {name}", "", markdown_table(rows) if rows or not empty else empty, ""]
+    order = sorted(tables, key=lambda n: (n != "strehl", n != "not_run"))  # what is missing right under the Strehl
+    for name, rows in {**{n: tables[n] for n in order}, "claims": claims}.items():
+        text = "every planned run is in the tables" if name == "not_run" and not rows else markdown_table(rows)
+        md += [f"## {name}", "", text, ""]
     p = out / "summary.md"
     p.write_text("\n".join(md))
     return [*paths, p]
