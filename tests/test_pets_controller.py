@@ -61,3 +61,20 @@ def test_an_unknown_choice_setting_is_a_clear_error():
                               ("initial_mean", "last", "previous, zero, shift"), ("propagation", "Mean", "mean, particle")):
         with pytest.raises(ConfigError, match=f"controllers.pets.{key}: '{value}'; valid choices: {valid}"):
             reset_pets({key: value})
+
+
+def test_after_a_diverged_frame_the_controller_keeps_its_last_model():
+    """A non-finite measurement (a loop that ran away: the runner opens it) in the window:
+    the episode's retraining is skipped, the last model and its planner stay, nothing raises."""
+    from controllers.base import Observation
+    ctrl = reset_pets({"model": "linear", "planner": "optimal"})
+    slopes = torch.Generator().manual_seed(2)
+    for episode in range(2):
+        for t in range(80):
+            w = torch.randn(1, ctrl.C.shape[1], generator=slopes)
+            ctrl.act(Observation(t, w * 1e30 if episode == 1 and t == 40 else w))  # rms² overflows float32
+        stats = ctrl.end_episode(episode)
+        if episode == 0:
+            model, planner = ctrl.model, ctrl.optimal
+            assert stats["train_samples"] > 0 and planner is not None
+    assert stats == {"train_samples": 0} and ctrl.model is model and ctrl.optimal is planner

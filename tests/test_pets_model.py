@@ -118,3 +118,34 @@ def test_early_stopping_keeps_the_best_held_out_weights():
     assert fit.epochs < 60 and fit.best_epoch <= fit.epochs - 3
     kept = float(member_mse(model, x[450:], y[450:], GRID.mask).mean())
     assert kept == pytest.approx(fit.heldout_mse, rel=1e-4)
+
+
+def test_least_squares_leaves_the_held_out_samples_out():
+    """With a held-out split the fit is that of the training samples alone (600 of 750: the
+    last chunk of the normal equations must stop at the split, not run into the held-out)."""
+    from controllers.pets.train import fit_linear
+    x, y = linear_gaussian(750, 0.3, 5)
+    split_fit, alone = ensemble(members=1, linear_skip=True), ensemble(members=1, linear_skip=True)
+    fit_linear(split_fit, x, y, GRID.mask, holdout=0.2)
+    fit_linear(alone, x[:600], y[:600], GRID.mask)
+    torch.testing.assert_close(split_fit.conv1.weight, alone.conv1.weight, atol=1e-6, rtol=0)
+    torch.testing.assert_close(split_fit.conv1.bias, alone.conv1.bias, atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("nonlinear", [0.0, 0.6])
+def test_a_least_squares_start_improves_on_least_squares_held_out_only_where_it_can(nonlinear):
+    """Training from the least-squares model: on a linear transition the held-out error stays
+    at least squares' (the start is kept when nothing improves on it); with a term that no
+    linear map fits (``nonlinear``·x₄²) the network learns it and beats least squares."""
+    from controllers.pets.train import fit_linear
+    x, y = linear_gaussian(2000, 0.3, 6)
+    y = y + nonlinear * (x[:, 4] ** 2 - 1.0)
+    linear = fit_linear(ensemble(members=2, linear_skip=True), x, y, GRID.mask, holdout=0.2)
+    torch.manual_seed(0)
+    net = ensemble(members=2, linear_skip=True)
+    fit = train_ensemble(net, x, y, GRID.mask, epochs=40, batch_size=64, lr=3e-3, holdout=0.2, patience=5,
+                         generator=torch.Generator().manual_seed(0), least_squares_start=True)
+    if nonlinear:
+        assert fit.best_epoch > 0 and fit.heldout_mse < 0.8 * linear.heldout_mse, (fit, linear)
+    else:
+        assert fit.heldout_mse <= 1.01 * linear.heldout_mse, (fit, linear)

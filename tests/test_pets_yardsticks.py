@@ -86,3 +86,40 @@ def test_an_action_penalty_turns_the_deadbeat_optimum_into_a_gain_of_one_over_on
     finally:
         ctrl.settings = default
     assert max(v for k, v in error.items() if k != "all") <= 10.0, error
+
+
+def test_the_optimal_planner_is_the_least_squares_plan_of_the_rollouts_jacobian(explored):
+    """An independent computation: the fitted linear model's rollout differentiated by
+    autograd in the plan's KL coefficients, at the state itself, and numpy's least squares
+    on the directions above the planner's cut-off; two states and a batch of both."""
+    import numpy as np
+    from controllers.pets.optimal import RCOND, OptimalPlanner, rollout
+    from suite.tools.pets_yardsticks import linear_model
+    ctrl = explored
+    x, _, sc = ctrl._dataset(ctrl.scales)
+    basis = ctrl.calibration.tensor("kl_basis", dtype=torch.float64)
+    q = torch.linalg.qr(basis).Q
+    model = linear_model(ctrl).double()
+    planner = OptimalPlanner(model, ctrl.grid, basis, sc, 2)
+    states = x[[-1, -30], :8].double()
+    got = planner(states)
+    for i in range(2):
+        def flat(z):  # plan coefficients (2, K) → the members' rollout (E·2·n_act)
+            img = ctrl.grid.to_image(z @ q.T / sc.action).unsqueeze(0)
+            return ctrl.grid.to_vector(rollout(model, states[i:i + 1], img, sc)).flatten()
+        z0 = torch.zeros(2, q.shape[1], dtype=torch.float64)
+        jac = torch.autograd.functional.jacobian(flat, z0).reshape(-1, z0.numel()).numpy()
+        c = flat(z0).detach().numpy()
+        z, *_ = np.linalg.lstsq(jac, -c, rcond=RCOND)
+        want = torch.from_numpy(z).view(2, -1) @ q.T
+        scale = float(want[0].norm())
+        assert scale > 0
+        torch.testing.assert_close(got[i].double(), want, atol=1e-6 * scale, rtol=0)
+
+
+def test_the_optimal_planner_needs_the_linear_model():
+    from suite.errors import ConfigError
+    from _pets import reset_pets
+    with pytest.raises(ConfigError, match="set model = \"linear\""):
+        reset_pets({"planner": "optimal"})
+    assert reset_pets({"planner": "optimal", "model": "linear"}).settings.planner == "optimal"

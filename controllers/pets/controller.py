@@ -11,6 +11,7 @@ after each episode the ensemble is re-initialised and retrained on the last
 The settings and their defaults: ``controllers/pets/settings.py``.
 """
 
+import math
 import time
 
 import torch
@@ -19,6 +20,7 @@ from suite.errors import ConfigError
 from ..base import Controller, Observation, register
 from .grid import ActuatorGrid
 from .model import ProbabilisticEnsemble
+from .optimal import OptimalPlanner
 from .planner import Scales, cem_settings, compile_unavailable, cpu_kernel_unavailable, plan
 from .settings import PETSSettings
 from .train import fit_linear, split, train_ensemble
@@ -57,7 +59,7 @@ class PETS(Controller):
         self.r_log = torch.zeros(cap, batch, n_act, device=device, dtype=dtype)  # r_t
         self.v_log = torch.zeros(cap, batch, n_act, device=device, dtype=dtype)  # v_t
         self.frames = 0
-        self.model, self.scales = None, None
+        self.model, self.scales, self.optimal = None, None, None
 
     # -- acting ------------------------------------------------------------------
     def act(self, obs: Observation) -> torch.Tensor:
@@ -84,6 +86,9 @@ class PETS(Controller):
         v = torch.stack(self.commands, 1)  # (B, 4, n_act): v_{t−1} … v_{t−4}
         r = torch.stack(self.residuals, 1)  # r_t … r_{t−3}
         state = state_images(self.grid, v, r, self.scales)
+        if self.optimal is not None:
+            self.last_plan = self.optimal(state)
+            return self.last_plan[:, 0]
         with torch.inference_mode():
             self.last_plan = plan(self.model, self.grid, self.P, state, self._initial_plan(), self.scales, self.cem,
                                   self.rng)
@@ -124,6 +129,9 @@ class PETS(Controller):
             return {"train_samples": 0}  # too short to learn from: keep exploring
         goes_on = self.model is not None and not s.reinitialise
         x, y, scales = self._dataset(self.scales if goes_on else None)  # goes on in the units it learned in
+        if not (math.isfinite(scales.command * scales.residual * scales.action)
+                and bool(torch.isfinite(x).all() and torch.isfinite(y).all())):
+            return {"train_samples": 0}  # the loop diverged (the runner has opened it): keep the last model
         if goes_on:
             model = self.model.train()
         else:
@@ -136,10 +144,15 @@ class PETS(Controller):
             fit = fit_linear(model, x, y, self.grid.mask, s.holdout)
         else:
             fit = train_ensemble(model, x, y, self.grid.mask, s.epochs, s.batch_size, s.learning_rate, self.rng,
-                                 weight_decay=s.weight_decay, holdout=s.holdout, patience=s.patience)
+                                 weight_decay=s.weight_decay, holdout=s.holdout, patience=s.patience,
+                                 least_squares_start=s.linear_skip)
         self.model, self.scales = model.eval(), scales
+        if s.planner == "optimal":
+            basis = self.calibration.tensor("kl_basis", self.device, torch.float64)
+            self.optimal = OptimalPlanner(model, self.grid, basis, scales, s.horizon, s.action_penalty)
         out = {"train_loss": round(fit.losses[-1], 5), "train_seconds": round(time.perf_counter() - t0, 3),
-               "train_samples": int(x.shape[0]), "train_epochs": fit.epochs}
+               "train_samples": int(x.shape[0]), "train_epochs": fit.epochs,
+               "train_best_epoch": fit.best_epoch}
         if fit.heldout_mse is not None:  # the held-out one-step error over the target's variance
             variance = float((y[split(x.shape[0], s.holdout):] ** 2 * self.grid.mask).sum()
                              / (self.grid.mask.sum() * (x.shape[0] - split(x.shape[0], s.holdout))))

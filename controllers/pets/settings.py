@@ -23,7 +23,9 @@ class PETSSettings(Settings):
     hidden: int = 8  # feature maps of each hidden layer
     action_input: bool = True  # the action a_t is an input channel (false: its weights stay 0)
     predict_change: bool = True  # the mean is of r_{t+1} − r_t (Chua et al.), else of r_{t+1}
-    linear_skip: bool = True  # one first-layer map per member bypasses the hidden layers (a linear path)
+    #: one first-layer map per member bypasses the hidden layers (a linear path); training starts
+    #: from it set to the least-squares model, the hidden path's output at 0
+    linear_skip: bool = True
     # training, after each episode
     epochs: int = 40
     batch_size: int = 64  # samples per member and Adam step
@@ -37,7 +39,10 @@ class PETSSettings(Settings):
     first_episode: Literal["integrator", "random"] = "integrator"  # integrator + noise, or random voltages
     explore_std_m: float = 50e-9  # std of the Gaussian voltages (m), projected on the control space
     integrator_gain: float = 0.0  # the integrator's gain while exploring; 0: its tuned gain
-    # the CEM planner
+    # the planner
+    #: ``cem`` the paper's cross-entropy method; ``optimal`` the closed-form optimum of the same
+    #: reward through the linear model (needs ``model = "linear"``): the planner-ceiling yardstick in closed loop
+    planner: Literal["cem", "optimal"] = "cem"
     particles: int = 2000  # rounded up to a multiple of members
     elites: int = 200
     iterations: int = 20
@@ -68,6 +73,8 @@ class PETSSettings(Settings):
         require(self.weight_decay >= 0, f"{key}.weight_decay", f"must be ≥ 0, got {self.weight_decay}")
         require(self.model == "network" or self.linear_skip, f"{key}.linear_skip",
                 "the linear model is the linear skip map: set linear_skip = true")
+        require(self.planner == "cem" or self.model == "linear", f"{key}.planner",
+                'the optimal planner needs an affine model: set model = "linear"')
         require(0 <= self.cem_alpha < 1, f"{key}.cem_alpha", f"must be in [0, 1), got {self.cem_alpha}")
         require(self.action_penalty >= 0, f"{key}.action_penalty", f"must be ≥ 0, got {self.action_penalty}")
         require(self.min_std_m >= 0, f"{key}.min_std_m", f"must be ≥ 0, got {self.min_std_m}")

@@ -19,7 +19,7 @@ import torch
 
 from .model import ProbabilisticEnsemble
 
-__all__ = ["Training", "fit_linear", "gaussian_nll", "split", "train_ensemble"]
+__all__ = ["Training", "fit_linear", "gaussian_nll", "least_squares", "set_linear_skip", "split", "train_ensemble"]
 
 #: the relative improvement of a member's held-out MSE that keeps the weights (mbrl-lib's threshold)
 IMPROVEMENT = 0.01
@@ -58,22 +58,35 @@ def member_mse(model: ProbabilisticEnsemble, inputs, targets, mask, chunk: int =
 def train_ensemble(model: ProbabilisticEnsemble, inputs: torch.Tensor, targets: torch.Tensor,
                    mask: torch.Tensor, epochs: int, batch_size: int, lr: float,
                    generator: torch.Generator, *, weight_decay: float = 0.0, holdout: float = 0.0,
-                   patience: int | None = None, logvar_bound_weight: float = 0.01) -> Training:
+                   patience: int | None = None, logvar_bound_weight: float = 0.01,
+                   least_squares_start: bool = False) -> Training:
     """Fit ``model`` to inputs (S, C_in, H, W) → targets (S, H, W) for at most ``epochs``.
 
     Member e sees its own bootstrap resample of the training split. Without a held-out split
-    (``holdout`` 0) every epoch runs and the last weights are kept.
+    (``holdout`` 0) every epoch runs and the last weights are kept; with one, the initial
+    weights count as epoch 0. ``least_squares_start``: training starts from the
+    least-squares model of the training split (the linear skip map, the hidden path's mean
+    output zeroed, the log-variance at the fit's residual variance), so the network learns
+    what least squares leaves and early stopping never keeps a model worse than it.
     """
     n_train = split(inputs.shape[0], holdout)
     (x, y), (x_val, y_val) = (inputs[:n_train], targets[:n_train]), (inputs[n_train:], targets[n_train:])
     scale = float(((y ** 2 * mask).sum() / (mask.sum() * y.shape[0])).sqrt().clamp_min(1e-12))
     y, y_val = y / scale, y_val / scale
+    if least_squares_start:
+        coef, variance = least_squares(model, x, y, mask, n_train)
+        e, k = model.members, model.out.kernel_size
+        with torch.no_grad():
+            set_linear_skip(model, coef)
+            model.out.weight.view(e, 2, model.hidden, *k)[:, 0] = 0.0
+            model.out.bias.view(e, 2)[:, 0] = 0.0
+            model.out.bias.view(e, 2)[:, 1] = float(torch.log(torch.tensor(variance)))
     s, e = n_train, model.members
     boot = torch.randint(0, s, (e, s), generator=generator, device=generator.device).to(inputs.device)
     opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay)
     validate = x_val.shape[0] > 0
     best = member_mse(model, x_val, y_val, mask) if validate else None
-    kept, best_epoch, since, history = None, 0, 0, []
+    kept, best_epoch, since, history = copy.deepcopy(model.state_dict()) if validate else None, 0, 0, []
     for epoch in range(1, epochs + 1):
         order = torch.randperm(s, generator=generator, device=generator.device).to(inputs.device)
         total = torch.zeros((), dtype=torch.float64, device=inputs.device)  # summed where the loss is: no sync per step
@@ -97,8 +110,7 @@ def train_ensemble(model: ProbabilisticEnsemble, inputs: torch.Tensor, targets: 
             if patience is not None and since >= patience:
                 break
     if validate:
-        if kept is not None:
-            model.load_state_dict(kept)
+        model.load_state_dict(kept)
         heldout = float(member_mse(model, x_val, y_val, mask).mean()) * scale ** 2
     else:
         heldout, best_epoch = None, len(history)
@@ -106,13 +118,12 @@ def train_ensemble(model: ProbabilisticEnsemble, inputs: torch.Tensor, targets: 
     return Training(history, heldout, len(history), best_epoch)
 
 
-def fit_linear(model: ProbabilisticEnsemble, inputs: torch.Tensor, targets: torch.Tensor, mask: torch.Tensor,
-               holdout: float = 0.0, chunk: int = 256) -> Training:
-    """Least squares of targets (S, H, W) on the inputs' 3 × 3 neighbourhoods (S, C_in, H, W),
-    one kernel and bias shared by every active pixel (an autoregressive model, the paper's §5
-    alternative), set as every member's linear skip map; the hidden path's output is zeroed
-    and the log-variance is the fit's residual variance. Normal equations in float64."""
-    n_train = split(inputs.shape[0], holdout)
+def least_squares(model: ProbabilisticEnsemble, inputs: torch.Tensor, targets: torch.Tensor, mask: torch.Tensor,
+                  n_train: int, chunk: int = 256) -> tuple[torch.Tensor, float]:
+    """Least squares of targets (S, H, W) on the inputs' 3 × 3 neighbourhoods (S, C_in, H, W)
+    over the first ``n_train`` samples, one kernel and bias shared by every active pixel (an
+    autoregressive model): the coefficients (C_in·k² + 1,) float64, bias last, and the residual
+    variance per pixel. Normal equations in float64."""
     if not model.width > model.hidden:
         raise ValueError("the linear model is the linear skip map: build the ensemble with linear_skip")
     k = model.conv1.kernel_size[0]
@@ -125,25 +136,41 @@ def fit_linear(model: ProbabilisticEnsemble, inputs: torch.Tensor, targets: torc
 
     gram, rhs = 0.0, 0.0
     for i in range(0, n_train, chunk):
-        a = design(inputs[i:i + chunk])
+        a = design(inputs[i:min(i + chunk, n_train)])
         gram = gram + a.T @ a
-        rhs = rhs + a.T @ targets[i:i + chunk].flatten(1)[:, active].reshape(-1, 1).double()
-    coef = torch.linalg.lstsq(gram, rhs).solution[:, 0]  # (C_in·k² + 1,)
+        rhs = rhs + a.T @ targets[i:min(i + chunk, n_train)].flatten(1)[:, active].reshape(-1, 1).double()
+    coef = torch.linalg.lstsq(gram, rhs).solution[:, 0]
     residual = 0.0
     for i in range(0, n_train, chunk):
-        pred = design(inputs[i:i + chunk]) @ coef
-        residual += float(((targets[i:i + chunk].flatten(1)[:, active].reshape(-1).double() - pred) ** 2).sum())
-    variance = max(residual / (n_train * int(active.sum())), 1e-30)
-    e, c = model.members, model.in_channels
+        pred = design(inputs[i:min(i + chunk, n_train)]) @ coef
+        residual += float(((targets[i:min(i + chunk, n_train)].flatten(1)[:, active].reshape(-1).double() - pred) ** 2)
+                          .sum())
+    return coef, max(residual / (n_train * int(active.sum())), 1e-30)
+
+
+def set_linear_skip(model: ProbabilisticEnsemble, coef: torch.Tensor) -> None:
+    """Every member's linear skip map ← the kernel and bias ``coef`` (C_in·k² + 1,)."""
+    e, c, k = model.members, model.in_channels, model.conv1.kernel_size[0]
+    with torch.no_grad():
+        model.conv1.weight.view(e, model.width, c, k, k)[:, model.hidden] = coef[:-1].view(c, k, k).to(model.conv1.weight)
+        model.conv1.bias.view(e, model.width)[:, model.hidden] = float(coef[-1])
+
+
+def fit_linear(model: ProbabilisticEnsemble, inputs: torch.Tensor, targets: torch.Tensor, mask: torch.Tensor,
+               holdout: float = 0.0, chunk: int = 256) -> Training:
+    """The least-squares model (:func:`least_squares` on the training split, the paper's §5
+    alternative) set as every member's linear skip map; the hidden path's output is zeroed
+    and the log-variance is the fit's residual variance."""
+    n_train = split(inputs.shape[0], holdout)
+    coef, variance = least_squares(model, inputs, targets, mask, n_train, chunk)
+    log_variance = float(torch.log(torch.tensor(variance)))
     with torch.no_grad():
         for p in model.parameters():
             p.zero_()
-        w = model.conv1.weight.view(e, model.width, c, k, k)
-        w[:, model.hidden] = coef[:-1].view(c, k, k).to(w.dtype)
-        model.conv1.bias.view(e, model.width)[:, model.hidden] = float(coef[-1])
-        model.out.bias.view(e, 2)[:, 1] = float(torch.log(torch.tensor(variance)))
-        model.max_logvar.fill_(float(torch.log(torch.tensor(variance))) + 5.0)
-        model.min_logvar.fill_(float(torch.log(torch.tensor(variance))) - 5.0)
+        set_linear_skip(model, coef)
+        model.out.bias.view(model.members, 2)[:, 1] = log_variance
+        model.max_logvar.fill_(log_variance + 5.0)
+        model.min_logvar.fill_(log_variance - 5.0)
     heldout = None
     if n_train < inputs.shape[0]:
         heldout = float(member_mse(model, inputs[n_train:], targets[n_train:], mask).mean())

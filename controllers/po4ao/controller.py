@@ -108,8 +108,10 @@ class PO4AO(Controller):
         with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else []):
             torch.manual_seed(seed)
             # their ConvDynamics: the mean of r_{t+1}; the linear model is the ensemble's linear skip map
-            self.model = ProbabilisticEnsemble(s.members, s.hidden, action_input=True, predicts_change=False,
-                                               linear_skip=s.model == "linear", in_channels=2 * s.history)
+            # alone (its hidden path zeroed), so that path is built at its smallest: one map
+            linear = s.model == "linear"
+            self.model = ProbabilisticEnsemble(s.members, 1 if linear else s.hidden, action_input=True,
+                                               predicts_change=False, linear_skip=linear, in_channels=2 * s.history)
             self.policy = Policy(s.history, s.hidden, self.grid, self.P, s.action_clip_m / self.scales[1])
         self.model.to(self.device, self.dtype)
         self.policy.to(self.device, self.dtype)

@@ -36,9 +36,9 @@ class PO4AOSettings(Settings):
     batch_size: int = 32  # windows per member and step (theirs)
     warmup_fraction: float = 0.2  # share of each batch drawn from the warm-up frames (theirs)
     model_steps_warmup: int = 300  # gradient steps after the warm-up (theirs)
-    policy_steps_warmup: int = 300  # (their code takes the model's count here too)
+    policy_steps_warmup: int = 3000  # 10× theirs, measured here (their count leaves the policy undertrained)
     model_steps: int = 20  # gradient steps after each later episode (theirs)
-    policy_steps: int = 20
+    policy_steps: int = 200  # 10× theirs, measured here
 
     def check(self, key):
         for name in ("history", "members", "hidden", "horizon", "batch_size", "warmup_episodes"):

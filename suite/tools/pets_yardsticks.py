@@ -18,69 +18,31 @@ unstable closed loop with the plant (``pets_probe --modes``; target 0).
 """
 
 import argparse
-import copy
-
 import numpy as np
 import torch
 
 from controllers.pets.controller import PETS
 from controllers.pets.model import ProbabilisticEnsemble
-from controllers.pets.planner import Scales, advance, cem_settings, plan
+from controllers.pets.optimal import OptimalPlanner
+from controllers.pets.planner import Scales, cem_settings, plan
 from controllers.pets.train import fit_linear, member_mse, split
 from scenarios import parse_override
 from .pets_probe import MODE_GROUPS, exact_delay_model, first_episode, linearised_planner
 
-__all__ = ["cem_error", "linear_model", "model_quality", "optimal_plan", "rollout"]
+__all__ = ["cem_error", "linear_model", "model_quality", "optimal_plan"]
 
 RULES = ("previous", "zero", "shift")
-RCOND = 0.1  # directions of the plan that move the rollout less than this (relative) count as unseen
-
-
-def rollout(model: ProbabilisticEnsemble, state: torch.Tensor, actions: torch.Tensor, scales: Scales) -> torch.Tensor:
-    """Member-mean rollout r̂_{t+1} … r̂_{t+T} (N, E, T, H, W) from normalised states
-    (N, 8, H, W) and action images (N, T, H, W), in normalised units (what the planner's
-    reward sums, ``propagation = mean``)."""
-    e = model.members
-    s = state.unsqueeze(1).expand(-1, e, -1, -1, -1)
-    out, ratio = [], scales.action / scales.command
-    for k in range(actions.shape[1]):
-        a = actions[:, k].unsqueeze(1).expand(-1, e, -1, -1)
-        mean, _ = model(torch.cat([s, a.unsqueeze(2)], 2))
-        nxt = mean + s[:, :, 4] if model.predicts_change else mean
-        out.append(nxt)
-        s = advance(s, a, nxt, ratio)
-    return torch.stack(out, 2)
 
 
 def optimal_plan(model: ProbabilisticEnsemble, grid, basis: torch.Tensor, state: torch.Tensor, scales: Scales,
                  horizon: int, action_penalty: float = 0.0) -> torch.Tensor:
-    """For a model that is affine in its inputs: argmax over plans a = (B·c_0, …, B·c_{T−1})
-    in the control space (``basis`` B (n_act, K)) of the planner's reward −(1/E)·Σ_e Σ_h
-    ‖r̂^e_{t+h}‖² − λ·Σ_h ‖a_{t+h}‖² (``action_penalty`` λ) from one normalised state
-    (1, 8, H, W); the plan (T, n_act) in m. The
-    rollout r̂ = c + M·z is probed column by column in float64, and z = −M⁺c is its
-    least-squares solution on the directions that move the rollout by at least ``RCOND`` of
-    the strongest one (singular values of M); the others get 0. The exact delay model has
-    singular values 1 (a_t through r̂_{t+2}) and 0 (a_t on r̂_{t+1}, a_{t+1} at T = 2); a
-    fitted one has small spurious ones instead of the 0s, along which the "optimum" would be
-    an unbounded command that cancels r̂ through the model's error."""
-    model = copy.deepcopy(model).double()
-    q = torch.linalg.qr(basis.double()).Q  # (n_act, K): an orthonormal basis of the control space, in voltage
-    t, k = horizon, q.shape[1]
-    unit = grid.to_image(q.T / scales.action)  # (K, H, W): unit voltage vectors, normalised
-    probes = torch.zeros(t * k + 1, t, *unit.shape[1:], dtype=torch.float64)
-    for h in range(t):
-        probes[1 + h * k:1 + (h + 1) * k, h] = unit
-    with torch.no_grad():
-        r = rollout(model, state.double().expand(probes.shape[0], -1, -1, -1), probes, scales)
-    r = grid.to_vector(r).flatten(1)  # (1 + T·K, E·T·n_act)
-    c, m = r[0], (r[1:] - r[0]).T
-    if action_penalty:  # rows √(E·λ)·z / s_r (z in m, r̂ in units of s_r): the members' sum plus E·λ‖a‖²
-        m = torch.cat([m, (model.members * action_penalty) ** 0.5 / scales.residual
-                       * torch.eye(t * k, dtype=m.dtype)], 0)
-        c = torch.cat([c, torch.zeros(t * k, dtype=c.dtype)])
-    z = torch.linalg.lstsq(m, -c.unsqueeze(1), rcond=RCOND, driver="gelsd").solution.view(t, k)
-    return z @ q.T
+    """For a model that is affine in its inputs: the plan (T, n_act) in m from one normalised
+    state (1, 8, H, W) that maximises the planner's reward −(1/E)·Σ_e Σ_h ‖r̂^e_{t+h}‖² −
+    λ·Σ_h ‖a_{t+h}‖² over plans in the control space (``basis`` (n_act, K)):
+    ``controllers.pets.optimal.OptimalPlanner``. The exact delay model has singular values 1
+    (a_t through r̂_{t+2}) and 0 (a_t on r̂_{t+1}, a_{t+1} at T = 2); a fitted one has small
+    spurious ones instead of the 0s, which the planner's truncation leaves out."""
+    return OptimalPlanner(model, grid, basis, scales, horizon, action_penalty)(state)[0].double()
 
 
 def linear_model(ctrl: PETS) -> ProbabilisticEnsemble:
