@@ -70,7 +70,6 @@ def _run_tunings(sp: RunSpec) -> list[tuple]:
             for name in dict.fromkeys(tuned_placeholders(cls, settings).values())]
 
 
-
 def _cost_rank(spec: RunSpec) -> int:
     """0 for PETS (minutes a run), 1 for the other learners, 2 for the rest."""
     from controllers.base import get_controller
