@@ -108,6 +108,27 @@ def test_flat_wavefront_spot_is_centred(wfs_setup):
     assert full.sum().item() == pytest.approx(1e4 * 0.91, rel=0.05)  # ~9 % of light falls outside 10 px
 
 
+@pytest.mark.parametrize("n_pix", [10, 9, 16])
+def test_lenslet_images_are_the_cropped_fft_of_the_zero_padded_field(wfs_setup, n_pix):
+    """The matrix DFT against the definition: each lenslet's field, zero-padded to 2s,
+    FFT'd, shifted by half a pixel (spot on the corner of the central pixels), the
+    central n_pix × n_pix pixels of |·|², normalised to photons per full lenslet."""
+    pupil, _ = wfs_setup
+    wfs = ShackHartmann(pupil, 550e-9, n_pix, dtype=torch.float64)
+    lens, s = wfs.lenslets, pupil.samples
+    g = torch.Generator().manual_seed(3)
+    opd = 200e-9 * torch.randn(2, pupil.n, pupil.n, generator=g, dtype=torch.float64)
+    field = lens.amplitude * torch.exp(2j * math.pi / 550e-9 * lens.subaperture_opd(opd))
+    p = torch.arange(s, dtype=torch.float64)
+    half_pixel = torch.exp(-1j * math.pi * (p[:, None] + p[None, :]) / (2 * s))
+    spec = torch.fft.fftshift(torch.fft.fft2(field * half_pixel, s=(2 * s, 2 * s)), dim=(-2, -1))
+    lo = s - n_pix // 2
+    expected = spec.abs().square()[..., lo:lo + n_pix, lo:lo + n_pix] * 1e4 / (2 * s) ** 2 / s ** 2
+    got = lens.images(opd, 1e4)
+    assert got.shape == expected.shape
+    assert torch.allclose(got, expected, rtol=1e-9, atol=1e-9 * float(expected.max()))
+
+
 def test_slope_noise_grows_as_the_star_gets_fainter():
     stds = []
     for mag in (0.0, 9.0, 10.0):

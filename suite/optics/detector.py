@@ -7,14 +7,16 @@ the magnitude-0 zero point, F = F0 · 10^(−0.4 m).
 from concurrent.futures import ThreadPoolExecutor
 import os
 
+import numpy as np
 import torch
 
-__all__ = ["FLUX_TABLE", "POISSON_STREAMS", "photons_per_lenslet", "DetectorNoise"]
+__all__ = ["FLUX_TABLE", "PIXEL_BLOCKS", "photons_per_lenslet", "DetectorNoise"]
 
 FLUX_TABLE = {0.0: 2_033_000.0, 9.0: 511.0, 10.0: 210.0}
 
-#: independent blocks of pixels, each with its own generator, for photon noise on the CPU
-POISSON_STREAMS = 4
+#: blocks of pixels drawn in parallel on the CPU (the draws are counter-based: the counts do
+#: not depend on the split)
+PIXEL_BLOCKS = 4
 
 _pool: ThreadPoolExecutor | None = None
 
@@ -22,7 +24,7 @@ _pool: ThreadPoolExecutor | None = None
 def _thread_pool() -> ThreadPoolExecutor:
     global _pool
     if _pool is None:
-        _pool = ThreadPoolExecutor(max_workers=min(POISSON_STREAMS, torch.get_num_threads()))
+        _pool = ThreadPoolExecutor(max_workers=min(PIXEL_BLOCKS, torch.get_num_threads()))
     return _pool
 
 
@@ -42,31 +44,37 @@ def photons_per_lenslet(magnitude: float) -> float:
 class DetectorNoise:
     """Photo-electron counts of mean images: Poisson(images) + N(0, read_noise²) per pixel.
 
-    On the CPU ``torch.poisson`` draws one pixel at a time on one core, and it is the
-    slowest stage of the plant. The pixels are therefore split into
-    :data:`POISSON_STREAMS` fixed blocks, each drawn from its own generator (seeded from
-    ``generator``) on a thread pool: torch releases the GIL, so the blocks run on all
-    cores. The block count does not depend on the machine, so a seed gives the same
-    counts on any number of cores. On CUDA one call draws every pixel.
+    Photon counts: on the CPU a compiled, counter-based exact sampler (``suite.optics.counts``)
+    on :data:`PIXEL_BLOCKS` blocks of pixels on a thread pool; its key comes from ``generator``
+    and every call moves the pixel counter on, so a seed gives the same counts on any number
+    of cores. On CUDA ``torch.poisson`` with ``generator``. Read noise: ``torch.randn`` with
+    ``generator``.
     """
 
     def __init__(self, read_noise: float, generator: torch.Generator, photon_noise: bool = True):
         self.read_noise, self.photon_noise, self.generator = read_noise, photon_noise, generator
-        self._streams = None
+        self._key, self._draw = None, None
         if photon_noise and generator.device.type == "cpu":
-            seeds = torch.randint(0, 2 ** 62, (POISSON_STREAMS,), generator=generator).tolist()
-            self._streams = [torch.Generator().manual_seed(s) for s in seeds]
+            from .counts import draw_counts  # numba: imported, and the kernel loaded (~1.5 s), by a plant that draws
+            self._key, self._draw = int(torch.randint(0, 2 ** 62, (1,), generator=generator)), draw_counts
+            draw_counts(np.zeros(1, np.float32), 0, 0)  # compile or load it now, not in the first frame
+        self._drawn = 0  # pixels drawn so far: the counter of the next call's first pixel
 
-    def _poisson(self, images: torch.Tensor) -> torch.Tensor:
-        if self._streams is None:
+    def _photon_counts(self, images: torch.Tensor) -> torch.Tensor:
+        if self._key is None:
             return torch.poisson(images, generator=self.generator)
-        blocks = images.reshape(-1).chunk(POISSON_STREAMS)
-        counts = _thread_pool().map(torch.poisson, blocks, self._streams[: len(blocks)])
-        return torch.cat(list(counts)).view(images.shape)
+        lam = images.detach().contiguous().view(-1).numpy()
+        out = np.empty_like(lam)
+        n, first = lam.shape[0], self._drawn
+        self._drawn += n
+        edges = np.linspace(0, n, PIXEL_BLOCKS + 1).astype(int)
+        blocks = [(lam[a:b], self._key, first + a, out[a:b]) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+        list(_thread_pool().map(lambda block: self._draw(*block), blocks))
+        return torch.from_numpy(out).view(images.shape)
 
     def __call__(self, images: torch.Tensor) -> torch.Tensor:
         """(…) mean photons → (…) photo-electrons, same shape and dtype."""
-        out = self._poisson(images) if self.photon_noise else images.clone()
+        out = self._photon_counts(images) if self.photon_noise else images.clone()
         if self.read_noise > 0:
             out.add_(torch.randn(images.shape, generator=self.generator, device=images.device,
                                  dtype=images.dtype), alpha=self.read_noise)

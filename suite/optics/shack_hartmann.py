@@ -1,10 +1,14 @@
 """Diffractive Shack-Hartmann: lenslet optics (light → detector) and centroid estimator.
 
 Optics: each valid lenslet's field A·exp(2πi·OPD/λ) on ``s × s`` pupil pixels is
-zero-padded to 2s and Fourier transformed, which makes detector pixels λ/(2d):
-Nyquist, diffraction FWHM ≈ 2 px. A half-pixel phase ramp centres the flat-wavefront
-spot on the corner of the four central pixels. The central ``n_pix × n_pix`` pixels
-are kept (light outside is lost, as on a real detector with field stops).
+Fourier transformed at the frequencies of a 2s-point transform (the field zero-padded to
+2s), which makes detector pixels λ/(2d): Nyquist, diffraction FWHM ≈ 2 px. Only the
+central ``n_pix × n_pix`` pixels are computed (light outside is lost, as on a real
+detector with field stops), shifted by half a pixel so that the flat-wavefront spot sits
+on the corner of the four central pixels: a separable matrix DFT, image = |E·F·Eᵀ|² with
+E (n_pix, s), E[u, p] = exp(−2πi·(u − ⌊n_pix/2⌋ + 1/2)·p / (2s)). That is the cropped
+2s × 2s FFT of the zero-padded field (``tests/test_optics.py`` checks it against
+``torch.fft.fft2``) at a quarter of the cost: two small matrix products.
 
 Estimator: thresholded centre of gravity; slopes in detector pixels, x then y,
 shape (B, 2·n_valid), relative to the flat-wavefront reference.
@@ -31,17 +35,13 @@ class LensletArray:
         self.valid_index = torch.as_tensor(np.flatnonzero(pupil.valid.ravel()), device=device)
         amp = pupil.mask.reshape(ns, s, ns, s).transpose(0, 2, 1, 3).reshape(ns * ns, s, s)
         amp = amp[pupil.valid.ravel()].astype(np.float64)
-        p = np.arange(s)
-        ramp = np.exp(-1j * math.pi * (p[:, None] + p[None, :]) / (2 * s))  # spot → pixel corner
-        # (−1)^(p+q) shifts the 2s-point spectrum by s: the FFT comes out fftshifted
-        checkerboard = (-1.0) ** (p[:, None] + p[None, :])
+        u = np.arange(n_pix) - n_pix // 2 + 0.5  # pixel centres, λ/(2d) from the spot corner
+        dft = np.exp(-2j * math.pi * u[:, None] * np.arange(s)[None, :] / (2 * s))  # E, (n_pix, s)
         cdtype = torch.complex64 if dtype == torch.float32 else torch.complex128
-        self.field0 = torch.as_tensor(amp * ramp * checkerboard, device=device, dtype=cdtype)
+        self._dft_t = torch.as_tensor(dft.T.copy(), device=device, dtype=cdtype)  # Eᵀ, (s, n_pix)
         self.amplitude = torch.as_tensor(amp, device=device, dtype=dtype)
         #: lit fraction of each valid lenslet on the sampled pupil, (n_valid,)
         self.lit_fraction = torch.as_tensor(amp.mean(axis=(1, 2)), device=device, dtype=dtype)
-        lo = s - n_pix // 2
-        self._crop = slice(lo, lo + n_pix)
         self._norm = 1.0 / (4 * s * s * s * s)  # Σ|F|² = (2s)²·Σ|f|²; per full-lenslet photon
 
     def subaperture_opd(self, opd: torch.Tensor) -> torch.Tensor:
@@ -54,9 +54,11 @@ class LensletArray:
         """Noise-free mean photon images (B, n_valid, n_pix, n_pix) for ``photons`` per full lenslet."""
         k = 2 * math.pi / self.wavelength
         phase = k * self.subaperture_opd(opd)
-        field = self.field0 * torch.complex(torch.cos(phase), torch.sin(phase))
-        spec = torch.fft.fft2(field, s=(2 * self.s, 2 * self.s))[..., self._crop, self._crop]
-        return (spec.real.square() + spec.imag.square()) * (photons * self._norm)
+        field = torch.complex(self.amplitude * torch.cos(phase), self.amplitude * torch.sin(phase))
+        rows = (field @ self._dft_t).transpose(-1, -2).contiguous()  # (F·Eᵀ)ᵀ, (B, n_valid, v, p)
+        spec = rows @ self._dft_t  # (E·F·Eᵀ)ᵀ, (B, n_valid, v, u); contiguous: one matrix product
+        img = (spec.real.square() + spec.imag.square()) * (photons * self._norm)
+        return img.transpose(-1, -2).contiguous()
 
 
 #: a plain CoG's flux floor, in standard deviations of a lenslet's summed read noise (σ·P)
