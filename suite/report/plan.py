@@ -14,15 +14,15 @@ MISREGISTERED = {"mag0-mr14": 14, "mag0-mr28": 28}
 SCENARIOS = (*MAGNITUDES, *MISREGISTERED)
 CONTROLLERS = ("integrator", "lqg", "eof", "pets", "po4ao", "theoretical")
 
-#: seeds per profile; PETS costs ~14 min a run at ci on one core, so it gets one seed there,
-#: and the ci tables take it only where the paper's claims need it
+#: seeds per profile; PETS costs ~14 min a run at ci on one core (3 seeds in all five
+#: scenarios: ~3.5 h on 2 cores, the tables' longest part)
 _SEEDS = {"ci": range(3), "quick": range(3), "paper": range(5)}
-_PETS_SEEDS = {"ci": range(1), "quick": range(1), "paper": range(3)}
-_PETS_TABLE_SCENARIOS = {"ci": ("mag0", "mag0-mr28")}
+_PETS_SEEDS = {"ci": range(3), "quick": range(1), "paper": range(3)}
 #: what CI's `make regress` re-runs (and `make update-reference` records): the ci tables cut
-#: to fit CI's 30 minutes on 2 cores next to the tests: seeds 0–1, the learners (PETS one
-#: seed, ~14 min; PO4AO ~3 min a run) at mag0 only
+#: to fit CI's 30 minutes on 2 cores next to the tests: seeds 0–1 (PETS: seed 0, ~14 min), the
+#: learners (PO4AO ~3 min a run) at mag0 only
 REGRESS_SEEDS = range(2)
+REGRESS_LEARNER_SEEDS = {"pets": range(1)}
 REGRESS_LEARNER_SCENARIOS = {"pets": ("mag0",), "po4ao": ("mag0",)}
 #: controllers whose runs at a profile need a GPU: PETS at paper size plans 1.1–4.6 s a step on
 #: 2 CPU cores (docs/PERFORMANCE.md), 6–21 h for its 16 000 frames and 20 retrainings
@@ -46,14 +46,12 @@ def seeds_for(controller: str, profile: str) -> range:
 
 def table_specs(profile: str) -> list[RunSpec]:
     """Every run of the result tables: scenario × controller × its seeds."""
-    pets_scenarios = _PETS_TABLE_SCENARIOS.get(profile, SCENARIOS)
-    return [RunSpec(s, c, profile, seed) for s in SCENARIOS for c in CONTROLLERS
-            if c != "pets" or s in pets_scenarios for seed in seeds_for(c, profile)]
+    return [RunSpec(s, c, profile, seed) for s in SCENARIOS for c in CONTROLLERS for seed in seeds_for(c, profile)]
 
 
 def regress_specs(profile: str) -> list[RunSpec]:
     """The runs behind ``results/reference/<profile>/``: a subset of :func:`table_specs`."""
-    return [sp for sp in table_specs(profile) if sp.seed in REGRESS_SEEDS
+    return [sp for sp in table_specs(profile) if sp.seed in REGRESS_LEARNER_SEEDS.get(sp.controller, REGRESS_SEEDS)
             and sp.scenario in REGRESS_LEARNER_SCENARIOS.get(sp.controller, (sp.scenario,))]
 
 

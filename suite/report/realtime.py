@@ -48,7 +48,8 @@ def realtime_specs(profile: str) -> dict[str, list[RunSpec]]:
     dt = _frame_ms(profile)
     for s in SCENARIOS:
         for c in REALTIME_CONTROLLERS:
-            for seed in seeds_for(c, profile):
+            # PETS: seed 0 only; at its measured speed (k ≈ 80–160 frames) every run runs away
+            for seed in seeds_for(c, profile)[:1] if c == "pets" else seeds_for(c, profile):
                 ideal = RunSpec(s, c, profile, seed)
                 out["ideal"].append(ideal)
                 out["measured"].append(RunSpec(s, c, profile, seed, realtime="measured"))
