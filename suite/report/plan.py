@@ -15,7 +15,7 @@ SCENARIOS = (*MAGNITUDES, *MISREGISTERED)
 CONTROLLERS = ("integrator", "lqg", "eof", "pets", "po4ao", "theoretical")
 
 #: seeds per profile; PETS costs ~14 min a run at ci on one core (3 seeds in all five
-#: scenarios: ~3.5 h on 2 cores, the tables' longest part)
+#: scenarios: ~3.5 h of core time, the tables' longest part)
 _SEEDS = {"ci": range(3), "quick": range(3), "paper": range(5)}
 _PETS_SEEDS = {"ci": range(3), "quick": range(1), "paper": range(3)}
 #: what CI's `make regress` re-runs (and `make update-reference` records): the ci tables cut
