@@ -114,5 +114,6 @@ def test_the_real_time_table_and_fig8_from_stored_runs(tmp_path, monkeypatch):
     assert slow.summary["realtime_delay_frames"] == 1
     assert row["latency_budget_ms"] == (2.0 if slow.summary["strehl_h"] < row["strehl_ideal"] - 0.01 else 4.0)
     assert "latency_budget_ms" in (tmp_path / "tables" / "realtime.md").read_text()
+    assert row["strehl_by_latency_ms"].split()[0] == f"4:{slow.summary['strehl_h']:.4f}"
     path = rt.draw_fig8("ci", tmp_path / "figures", store, jobs=1, progress=False)
     assert path.name == "fig8_strehl_vs_speedup.png" and path.stat().st_size > 10_000

@@ -120,11 +120,13 @@ def make_realtime_table(profile: str, out_dir=None, store=None, jobs=None, progr
             if not ideal:
                 continue
             ideal0 = first_loop(ideal[0].summary["strehl_h"])  # seed 0, as the budget runs
+            grid = [(r.summary["realtime_latency_ms"], first_loop(r.summary["strehl_h"]))
+                    for r in sorted(pick("budget"), key=lambda r: r.summary["realtime_latency_ms"])]
             budget = dt  # a step within one frame adds no delay
-            for r in sorted(pick("budget"), key=lambda r: r.summary["realtime_latency_ms"]):
-                if first_loop(r.summary["strehl_h"]) < ideal0 - BUDGET_TOLERANCE:
+            for latency, strehl in grid:
+                if strehl < ideal0 - BUDGET_TOLERANCE:
                     break
-                budget = r.summary["realtime_latency_ms"]
+                budget = latency
             rows.append({
                 "scenario": s, "controller": c, "seeds": len(ideal), "strehl_ideal": round(_strehl(ideal), 4),
                 "strehl_realtime": round(_strehl(measured), 4) if measured else None,
@@ -132,7 +134,8 @@ def make_realtime_table(profile: str, out_dir=None, store=None, jobs=None, progr
                 "realtime_delay_frames": int(np.median([r.summary.get("realtime_delay_frames", 0) for r in measured]))
                 if measured else None,
                 "stable_realtime": all(bool(first_loop(r.summary["stable"])) for r in measured) if measured else None,
-                "latency_budget_ms": budget if pick("budget") else None})
+                "latency_budget_ms": budget if grid else None,
+                "strehl_by_latency_ms": " ".join(f"{lat:g}:{s:.4f}" for lat, s in grid) or None})
     out = Path(out_dir or f"results/tables/{profile}")
     out.mkdir(parents=True, exist_ok=True)
     (out / "realtime.csv").write_text(csv_text(rows))
@@ -141,7 +144,7 @@ def make_realtime_table(profile: str, out_dir=None, store=None, jobs=None, progr
         f"Made by `make realtime PROFILE={profile}` from the run store. `strehl_realtime`: a step costs the ideal "
         f"run's p99 act() time, ⌈L/Δt⌉ − 1 extra frames (Δt = {dt:g} ms); `latency_budget_ms`: the largest step "
         f"time of the grid (k + 1)·Δt, k = {', '.join(map(str, BUDGET_FRAMES))}, within {BUDGET_TOLERANCE} of the "
-        "ideal Strehl (seed 0).", "", markdown_table(rows), ""]))
+        "ideal Strehl (seed 0); `strehl_by_latency_ms`: that grid's runs, L:Strehl.", "", markdown_table(rows), ""]))
     return rows
 
 
