@@ -8,12 +8,20 @@ through the ``aobench.controllers`` entry-point group (out of tree). The runner 
     observe(transition)                   # the frame's outcome, for online learning
     end_episode(episode) -> dict          # every ``protocol.episode_frames`` frames
 
+Identification, refits and training go through ``self.background.submit(label, compute,
+install)`` (:class:`Background`): ``compute()`` returns the learned parameters from the data
+as they are now, ``install(result)`` puts them into the loop's state. In the ideal loop the
+install follows at once; in real-time mode (``suite/realtime.py``) it comes as many frames
+later as the work takes, as from a background thread, and the loop runs on meanwhile.
+
 Controllers see slopes, their own commands and the calibration; only a class with
 ``privileged = True`` gets the plant's oracle in its observations.
 """
 
 from abc import ABC, abstractmethod
+from collections import defaultdict
 from dataclasses import dataclass
+import time
 from importlib.metadata import entry_points
 from typing import Any, ClassVar
 
@@ -22,7 +30,7 @@ import torch
 from suite.calibration import Calibration
 from suite.errors import UnknownNameError
 
-__all__ = ["Observation", "Transition", "Controller", "Settings", "PerLoop", "register", "registry",
+__all__ = ["Background", "Observation", "Transition", "Controller", "Settings", "PerLoop", "register", "registry",
            "get_controller", "per_loop", "per_loop_values", "rounded"]
 
 #: a setting that tuning may give one value per loop of a batch (:func:`per_loop`)
@@ -65,6 +73,60 @@ class Transition:
     next_slopes: torch.Tensor
 
 
+class Background:
+    """One worker for a controller's work off the loop's critical path.
+
+    ``submit(label, compute, install)`` runs ``compute()`` at once (on the data as they are:
+    the snapshot a background thread would take; the loop's emulated time does not move)
+    and times it. With no delay for ``label`` (the ideal loop) ``install(result)`` follows
+    at once; with ``delays[label]`` = k > 0 frames it follows at the start of frame
+    ``now + k`` (:meth:`advance`, called by the runner every frame), and until then a
+    submission finds the worker busy: it is not run and ``submit`` returns False.
+    ``spent_s`` is the compute time since the runner last zeroed it (not a step's time).
+    """
+
+    def __init__(self, delays: dict[str, int] | None = None):
+        self.delays = dict(delays or {})
+        self.now, self.spent_s, self._pending = 0, 0.0, None
+        self.durations_s: dict[str, list[float]] = defaultdict(list)  # every job's compute time, per label
+        self.skipped: dict[str, int] = defaultdict(int)  # submissions that found the worker busy
+
+    def submit(self, label: str, compute, install, next_frame: bool = False) -> bool:
+        """``next_frame``: asked for after this frame's step, so first used from the next
+        frame (the ideal loop's time); a delay of k frames counts from there."""
+        if self._pending is not None:
+            self.skipped[label] += 1
+            return False
+        t0 = time.perf_counter()
+        result = compute()
+        elapsed = time.perf_counter() - t0
+        self.spent_s += elapsed
+        self.durations_s[label].append(elapsed)
+        k = self.delays.get(label, 0)
+        if k <= 0:
+            install(result)
+        else:
+            self._pending = (self.now + k + int(next_frame), install, result)
+        return True
+
+    def advance(self, frame: int) -> None:
+        """The loop is at ``frame``: install the result due by now."""
+        self.now = frame
+        if self._pending is not None and self._pending[0] <= frame:
+            _, install, result = self._pending
+            self._pending = None
+            install(result)
+
+    def summary(self) -> dict:
+        """``background_ms`` (the slowest job of each label, ms), ``background_jobs`` and
+        ``background_skipped`` (counts per label); empty for a controller with no such work."""
+        if not self.durations_s and not self.skipped:
+            return {}
+        return {"background_ms": {k: round(max(v) * 1e3, 3) for k, v in sorted(self.durations_s.items())},
+                "background_jobs": {k: len(v) for k, v in sorted(self.durations_s.items())},
+                "background_skipped": dict(sorted(self.skipped.items()))}
+
+
 class Controller(ABC):
     """Base class: implement ``act``; the rest has sensible no-op defaults.
 
@@ -91,6 +153,7 @@ class Controller(ABC):
               device="cpu", dtype=torch.float32, batch: int = 1) -> None:
         self.calibration, self.rng, self.settings = calibration, rng, settings
         self.device, self.dtype, self.batch = torch.device(device), dtype, batch
+        self.background = Background()  # the ideal loop's; the runner sets its own after reset
 
     @abstractmethod
     def act(self, obs: Observation) -> torch.Tensor:

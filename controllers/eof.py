@@ -8,7 +8,9 @@ Tikhonov-regularised least-squares solution on the last ``window`` frames,
 
 with α chosen from ``reg_grid`` by the error on the last ``heldout_fraction`` of the
 window (fitted on the rest), then refitted on the whole window of ``window_frames``; F is
-refreshed every ``refresh_frames`` frames. The fit is float64; one eigendecomposition serves every α.
+refreshed every ``refresh_frames`` frames (background work: in real-time mode the loop
+predicts with the last F until the new one is installed). The fit is float64; one
+eigendecomposition serves every α.
 """
 
 from dataclasses import dataclass
@@ -79,19 +81,23 @@ class EOF(PredictiveController):
     def telemetry_capacity(self) -> int:
         return self.settings.window_frames
 
-    def identify(self, telemetry: torch.Tensor) -> None:
-        self._fit()
-
-    def _fit(self) -> None:
+    def identify(self, telemetry: torch.Tensor):
+        """(F, α) on the last ``window_frames`` of POL telemetry (the one fit, first and refits)."""
         s = self.settings
-        f, alpha = fit_predictor(self.telemetry.last(s.window_frames), s.history_frames, self.delay,
-                                 s.reg_grid, s.heldout_fraction)
-        self.F, self.alpha = f.to(self.dtype), alpha
-        self.frames_since_fit = 0
+        return fit_predictor(telemetry[:, -s.window_frames:], s.history_frames, self.delay,
+                             s.reg_grid, s.heldout_fraction)
+
+    def install(self, model) -> None:
+        f, self.alpha = model
+        self.F = f.to(self.dtype)
+        if not self.identified:  # refits come every refresh_frames from the switch
+            self.frames_since_fit = 0
 
     def predict(self, pol: torch.Tensor) -> torch.Tensor:
-        if self.frames_since_fit == self.settings.refresh_frames:
-            self._fit()
+        if self.frames_since_fit == self.settings.refresh_frames:  # a refit, as background work
+            self.frames_since_fit = 0
+            window = self.telemetry.last(self.settings.window_frames)
+            self.background.submit("refit", lambda: self.identify(window), self.install)
         self.frames_since_fit += 1
         n = self.settings.history_frames
         x = self.telemetry.last(n).transpose(1, 2).reshape(pol.shape[0], -1)

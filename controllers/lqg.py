@@ -92,16 +92,22 @@ class LQG(PredictiveController):
     name = "lqg"
     Settings = LQGSettings
 
-    def identify(self, telemetry: torch.Tensor) -> None:
+    def identify(self, telemetry: torch.Tensor):
+        """The AR(2) model per mode and loop, its Kalman gain M and LQ gain K, as tensors (B, M, ·)."""
         b, t, m = telemetry.shape
         z = telemetry.double().cpu().numpy().transpose(1, 0, 2).reshape(t, b * m)
-        self.model = identify_ar2(z, self.settings.ar_lags, self.settings.radius)
-        gain, _ = kalman_filter_gain(self.model)
-        k = delay_control_gain(self.model.a, self.delay, self.settings.control_weight)
+        model = identify_ar2(z, self.settings.ar_lags, self.settings.radius)
+        gain, _ = kalman_filter_gain(model)
+        k = delay_control_gain(model.a, self.delay, self.settings.control_weight)
         as_t = lambda x: torch.as_tensor(x, device=self.device, dtype=self.dtype).reshape(b, m, -1)
-        self.a, self.M, self.K = as_t(self.model.a), as_t(gain), as_t(k)
+        return model, as_t(model.a), as_t(gain), as_t(k)
+
+    def install(self, model) -> None:
+        """The gains, and the filter state run over the last ``warmup_frames`` of telemetry."""
+        self.model, self.a, self.M, self.K = model
+        b, m = self.a.shape[:2]
         self.state = torch.zeros(b, m, 2, device=self.device, dtype=self.dtype)
-        for zt in telemetry[:, -self.settings.warmup_frames:].unbind(1):
+        for zt in self.telemetry.last(self.settings.warmup_frames).unbind(1):
             self.state = kalman_update(self.state, zt, self.a, self.M)
 
     def predict(self, pol: torch.Tensor) -> torch.Tensor:

@@ -3,8 +3,10 @@
 Protocol (the same learning budget as PETS's episodes): for ``identification_frames``
 (0: the whole learning budget, ``protocol.episodes × episode_frames``) the controller
 *is* the integrator with the tuned integrator gain, and records POL telemetry. At the
-end of that window it identifies its model (:meth:`identify`) and switches; from then
-on every frame it predicts the turbulence d frames ahead (:meth:`predict`) and sends
+end of that window it identifies its model (:meth:`identify`, as background work:
+``controllers.base.Background``) and switches once the model is installed (:meth:`install`:
+at once in the ideal loop); from then on every frame it predicts the turbulence d frames
+ahead (:meth:`predict`) and sends
 
     v_t = (1 − k)·v_{t−1} + k·(−B·p̂_{t+d|t}),
 
@@ -68,7 +70,7 @@ class PredictiveController(Controller):
     """Integrator while identifying, then a blended POL prediction (see the module docstring).
 
     Subclasses set ``Settings`` (a :class:`PredictiveSettings` subclass), implement
-    :meth:`identify` and :meth:`predict`, and may override :meth:`telemetry_capacity`.
+    :meth:`identify`, :meth:`install` and :meth:`predict`, and may override :meth:`telemetry_capacity`.
     """
 
     learns = True
@@ -95,15 +97,19 @@ class PredictiveController(Controller):
         self.command, self.history = zero, CommandHistory(self.delay, zero)
         self.telemetry = ModalTelemetry(batch, max(n_id, self.telemetry_capacity()), calibration.n_modes,
                                         device, dtype)
-        self.switch_frame = None
+        self.switch_frame, self.identified = None, False
 
     def telemetry_capacity(self) -> int:
         """Frames of POL telemetry the controller needs to keep (≥ identification_frames)."""
         return 0
 
     @abstractmethod
-    def identify(self, telemetry: torch.Tensor) -> None:
-        """Fit the model on POL telemetry (B, T, n_modes), oldest first."""
+    def identify(self, telemetry: torch.Tensor):
+        """The model fitted on POL telemetry (B, T, n_modes), oldest first; changes no loop state."""
+
+    @abstractmethod
+    def install(self, model) -> None:
+        """Put an :meth:`identify` result into the loop (its filter state from the telemetry now)."""
 
     @abstractmethod
     def predict(self, pol: torch.Tensor) -> torch.Tensor:
@@ -112,17 +118,24 @@ class PredictiveController(Controller):
     def act(self, obs: Observation) -> torch.Tensor:
         pol = self.pol(obs.slopes, self.history.on_dm)
         self.telemetry.append(pol)
+        if self.identified and self.switch_frame is None:
+            self.switch_frame = obs.frame  # the first frame on the installed model
         if self.switch_frame is None:
             v = self.command - self.integrator_gain * (obs.slopes @ self.C.T)
             if self.telemetry.count == self.identification_frames:
-                self.identify(self.telemetry.last(self.identification_frames))
-                self.switch_frame = obs.frame + 1
+                snapshot = self.telemetry.last(self.identification_frames)
+                self.background.submit("identification", lambda: self.identify(snapshot), self._switch,
+                                       next_frame=True)  # this frame's command is the integrator's
         else:
             target = -(self.predict(pol) @ self.pol.modes_to_command.T)
             v = (1 - self.gain) * self.command + self.gain * target
         self.command = v
         self.history.push(v)
         return v
+
+    def _switch(self, model) -> None:
+        self.install(model)
+        self.identified = True
 
     def info(self) -> dict:
         return {"gain": rounded(self.gain), "integrator_gain": rounded(self.integrator_gain),

@@ -7,12 +7,16 @@ k = ⌈L / Δt⌉ − 1 frames later than that, and while the controller compute
 no new frame: it is next called at frame t + k + 1, with that frame's slopes (the latest),
 and the DM holds the last command meanwhile. k is frozen per run (an integer), so a run
 is reproducible.
+
+Background work (identification, refits, training: ``controllers.base.Background``) of a
+label whose slowest job in the ideal run took L_b is installed k_b = ⌈L_b / Δt⌉ − 1 frames
+later than in the ideal loop (:func:`background_delays`), the loop running on meanwhile.
 """
 
 import math
 from collections import deque
 
-__all__ = ["ComputeSchedule", "delay_frames", "REALTIME_MODES"]
+__all__ = ["ComputeSchedule", "background_delays", "delay_frames", "REALTIME_MODES"]
 
 #: off: ideal (compute takes no time); measured: L = the ideal run's p99 act() time; fixed: L given in ms
 REALTIME_MODES = ("off", "measured", "fixed")
@@ -24,6 +28,12 @@ def delay_frames(latency_s: float, frame_rate_hz: float, compute_speedup: float 
         raise ValueError(f"latency {latency_s} s and speed-up {compute_speedup} must be ≥ 0 and > 0")
     frames = latency_s / compute_speedup * frame_rate_hz
     return max(0, math.ceil(frames - 1e-9) - 1)  # 1e-9: a latency of exactly n frames is n, not n + 1
+
+
+def background_delays(background_ms: dict[str, float], frame_rate_hz: float,
+                      compute_speedup: float = 1.0) -> dict[str, int]:
+    """k_b per label of background work, from its slowest job's time (ms) in the ideal run."""
+    return {label: delay_frames(ms / 1e3, frame_rate_hz, compute_speedup) for label, ms in sorted(background_ms.items())}
 
 
 class ComputeSchedule:

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from controllers.base import Observation, Transition, get_controller
+from controllers.base import Background, Observation, Transition, get_controller
 from .calibration import calibrate
 from .contrast import CONTRAST_BANDS, ContrastAccumulator, CoronagraphImager, band_mean
 from .config import SEED_LIMIT, Scenario, to_dict
@@ -21,10 +21,12 @@ from .settings import controller_settings, resolve
 __all__ = ["RunResult", "check_length", "run", "resolve_device"]
 
 
-def resolve_device(device: str) -> torch.device:
+def resolve_device(device: str, available: bool = True) -> torch.device:
+    """``device`` as a torch device; an unknown name is an error, and with ``available`` a
+    CUDA device this machine lacks (False: only the name is checked, e.g. to read a CUDA run's key)."""
     if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
         raise AobenchError(f"unknown device {device!r}; valid choices: cpu, cuda")
-    if device.startswith("cuda") and not torch.cuda.is_available():
+    if available and device.startswith("cuda") and not torch.cuda.is_available():
         raise AobenchError("--device cuda: no CUDA device is available on this machine")
     return torch.device(device)
 
@@ -69,7 +71,8 @@ def _sync(device):
 def run(scenario: Scenario, controller: str, seed: int | None = None, frames: int | None = None,
         settings: dict | None = None, device: str = "cpu", batch: int = 1,
         shared_turbulence: bool = False, progress: bool = True, record_actuators=(),
-        telemetry=None, realtime_delay_frames: int | None = None) -> RunResult:
+        telemetry=None, realtime_delay_frames: int | None = None,
+        background_frames: dict[str, int] | None = None) -> RunResult:
     """Run ``controller`` on ``scenario``; frames = learning episodes + transient + evaluation.
 
     Parameters
@@ -84,6 +87,9 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     realtime_delay_frames : real-time mode (``suite.realtime``): the extra frames k of delay a
         step costs; the controller is called every k + 1 frames. None: the ideal loop (as
         k = 0, bit for bit), and no real-time fields in the summary.
+    background_frames : real-time mode: per label of the controller's background work
+        (identification, refits, training; ``controllers.base.Background``) the frames its
+        result comes after it is asked for. None or 0: at once (the ideal loop).
     """
     dev = resolve_device(device)
     proto = scenario.protocol
@@ -103,6 +109,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     rng = torch.Generator(device=dev)
     rng.manual_seed((seed + 1_000_003) % 2 ** 64)
     ctrl.reset(calib, rng, cfg, device=dev, dtype=plant.dtype, batch=batch)
+    background = ctrl.background = Background(background_frames)
 
     start_eval = learn + proto.transient_frames
     total = start_eval + frames
@@ -128,6 +135,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
     for t in bar:
         if telemetry is not None and t in phases:
             telemetry.event(t, "phase", phases[t])
+        background.advance(t)  # a refit or training due by now is installed before the frame's step
         w = plant.measure()
         dropped += plant.wfs.dropped  # lenslets without a slope this frame (below the flux floor)
         reward[:, t] = voltage_reward(w @ recon.T).cpu().numpy()
@@ -138,10 +146,11 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
                 ctrl.observe(Transition(prev[2], prev[0], prev[1], w))
             obs = Observation(t, w, plant.oracle if cls.privileged else None)
             _sync(dev)
+            background.spent_s = 0.0
             t0 = time.perf_counter()
             v = ctrl.act(obs)
             _sync(dev)
-            lat[t] = time.perf_counter() - t0
+            lat[t] = time.perf_counter() - t0 - background.spent_s  # the step's own time: background work is not on its path
             finite = torch.isfinite(v).all(dim=1)
             if not bool(finite.all()):  # a diverged loop: open it (zero command), mark it unstable
                 lost = (~finite).cpu().numpy() & (diverged < 0)
@@ -168,6 +177,7 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
             if cls.learns:  # the bar stands still while the controller learns: say why (PETS: minutes)
                 done = f"episode {ep}: {'Strehl' if batch == 1 else 'mean Strehl'} {np.mean(strehl_ep):.3f}"
                 bar.set_postfix_str(done + ", learning…")
+            background.now = t + 1  # the episode's work is asked for between frames t and t + 1
             stats = ctrl.end_episode(ep)
             if cls.learns:
                 bar.set_postfix_str(done)
@@ -197,12 +207,14 @@ def run(scenario: Scenario, controller: str, seed: int | None = None, frames: in
         "unstable_frame": one([int(u) if u >= 0 else None for u in unstable]),
         "settings": to_dict(cfg),
         **ctrl.info(),
+        **background.summary(),
         "n_actuators": calib.n_actuators, "n_modes": calib.n_modes,
         "wfs_dropped_fraction": one([round(float(d) / (total * plant.wfs.n_valid), 6) for d in dropped.cpu()]),
     }
     if realtime_delay_frames is not None:
         summary["realtime_delay_frames"] = k
         summary["realtime_called_fraction"] = round(float(called[start_eval:].mean()), 6)
+        summary["realtime_background_frames"] = dict(sorted((background_frames or {}).items()))
     cmap = None
     if contrast is not None:
         cmap = contrast.contrast_map()

@@ -74,7 +74,8 @@ class RunSpec:
     scenario, not the path, so a copy of the file elsewhere is the same run. ``realtime``
     (``suite.realtime``): "off" (ideal), "measured" (the step time is the p99 act() time of
     the same run in ideal mode, which the store computes or reuses and whose key the
-    summary names) or "fixed" (``latency_ms``); both divided by ``compute_speedup``. ``threads``: the torch threads the run
+    summary names) or "fixed" (``latency_ms``); both divided by ``compute_speedup``, and both
+    take their background work's times (refits, training) from that ideal run. ``threads``: the torch threads the run
     computes with, part of the key, because float sums in another order give other
     numbers: one key, one set of numbers, whoever computes it.
     """
@@ -115,8 +116,7 @@ class RunSpec:
         if not 1 <= self.threads <= 1024:
             raise AobenchError(f"--threads {self.threads}: must be ≥ 1")
         self.check_realtime()
-        if self.device != "cuda" and not self.device.startswith("cuda:"):  # a CUDA run's key is known
-            resolve_device(self.device)  # on any machine (to read it); an unknown name fails here
+        resolve_device(self.device, available=False)  # a CUDA run's key is known on any machine
         scenario = self.load()
         controller_settings(cls, scenario.controllers.get(cls.name, {}), dict(self.settings))
         check_length(scenario, self.controller, self.frames)
@@ -407,13 +407,13 @@ class RunStore:
                                    metadata={"scenario": spec.scenario, "profile": spec.profile,
                                              "controller": spec.controller, "seed": spec.seed, "key": key,
                                              "every": spec.telemetry_every})
-        delay, timing = self._realtime_delay(spec, scenario, progress)
+        delay, background, timing = self._realtime_delay(spec, scenario, progress)
         try:
             with fixed_threads(spec.threads):
                 settings = resolve_settings(scenario, spec.controller, dict(spec.settings), spec.device)
                 r = run(scenario, spec.controller, seed=spec.seed, frames=spec.frames, settings=settings,
                         device=spec.device, progress=progress, record_actuators=(actuator,), telemetry=tele,
-                        realtime_delay_frames=delay)
+                        realtime_delay_frames=delay, background_frames=background)
         finally:
             if tele is not None:
                 tele.close()
@@ -428,21 +428,21 @@ class RunStore:
         (tmp / "config.json").write_text(json.dumps(config, indent=1, default=str))
         (tmp / "summary.json").write_text(json.dumps(summary, indent=1))  # written last
 
-    def _realtime_delay(self, spec: RunSpec, scenario, progress: bool) -> tuple[int | None, dict]:
-        """(k, summary fields) of a real-time run; (None, {}) in ideal mode. "measured" takes
-        the p99 act() time of the ideal run (computed here if the store lacks it)."""
-        from .realtime import delay_frames
+    def _realtime_delay(self, spec: RunSpec, scenario, progress: bool) -> tuple[int | None, dict | None, dict]:
+        """(k, k_b per label of background work, summary fields) of a real-time run; (None,
+        None, {}) in ideal mode. "measured" takes the step time, both modes the background
+        work's times, from the ideal run (computed here if the store lacks it)."""
+        from .realtime import background_delays, delay_frames
         if spec.realtime == "off":
-            return None, {}
+            return None, None, {}
         fields = {"realtime": spec.realtime, "compute_speedup": spec.compute_speedup}
-        if spec.realtime == "fixed":
-            latency_ms = float(spec.latency_ms)
-        else:
-            ideal = self.get(spec.ideal(), progress=progress)
-            latency_ms = measured_latency_ms(ideal)
-            fields["realtime_ideal_key"] = ideal.key
+        ideal = self.get(spec.ideal(), progress=progress)
+        fields["realtime_ideal_key"] = ideal.key
+        latency_ms = float(spec.latency_ms) if spec.realtime == "fixed" else measured_latency_ms(ideal)
         fields["realtime_latency_ms"] = latency_ms
-        return delay_frames(latency_ms / 1e3, scenario.plant.frame_rate_hz, spec.compute_speedup), fields
+        rate = scenario.plant.frame_rate_hz
+        background = background_delays(ideal.summary.get("background_ms", {}), rate, spec.compute_speedup)
+        return delay_frames(latency_ms / 1e3, rate, spec.compute_speedup), background, fields
 
     def _publish(self, tmp: Path, key: str) -> None:
         """Put the run in place (under the run's exclusive lock, so no reader sees the swap)."""

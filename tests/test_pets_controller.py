@@ -39,7 +39,8 @@ def test_the_voltage_reward_favours_high_modes():
 @pytest.mark.parametrize("reinitialise", [True, False])
 def test_retraining_starts_afresh_or_goes_on_from_the_last_model(reinitialise):
     """``reinitialise`` (the paper's): a new model and new normalisation each episode; false:
-    the last model trained on, in the units it learned in."""
+    a copy of the last model trained on, in the units it learned in (the installed one is
+    not touched: it plans on while the copy trains, as background work)."""
     from controllers.base import Observation
     ctrl = reset_pets({"reinitialise": reinitialise, "epochs": 1, "particles": 30, "elites": 3, "iterations": 1})
     slopes = torch.Generator().manual_seed(1)
@@ -50,7 +51,7 @@ def test_retraining_starts_afresh_or_goes_on_from_the_last_model(reinitialise):
         ctrl.end_episode(episode)
         models.append((ctrl.model, ctrl.scales, ctrl.model.conv1.weight.detach().clone()))
     (first, first_scales, first_weight), (second, second_scales, second_weight) = models
-    assert (second is first) == (not reinitialise)
+    assert second is not first and torch.equal(first.conv1.weight, first_weight)
     assert (second_scales == first_scales) == (not reinitialise)  # the slopes doubled: new data, new scales
     assert not torch.equal(second_weight, first_weight)
 

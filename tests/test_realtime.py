@@ -52,6 +52,67 @@ def test_the_loop_skips_k_frames_and_lands_each_command_k_frames_late(k, monkeyp
     assert r.summary["realtime_delay_frames"] == k and r.summary["realtime_called_fraction"] == len(calls) / 40
 
 
+class _Refitter(Controller):
+    """Asks for a "fit" at frames 5 and 8 (from act) and at each episode's end; its command
+    is the number of fits installed so far (nm), so the DM shows when each one arrived."""
+
+    name = "refitter"
+
+    def reset(self, *args, **kw):
+        super().reset(*args, **kw)
+        self.fits, self.asked = 0, []
+
+    def _install(self, n):
+        self.fits = n
+
+    def act(self, obs):
+        if obs.frame in (5, 8):
+            self.asked.append((obs.frame, self.background.submit("fit", lambda: self.fits + 1, self._install)))
+        return torch.full((self.batch, self.calibration.n_actuators), self.fits * 1e-9)
+
+    def end_episode(self, episode):
+        return {"accepted": float(self.background.submit("episode", lambda: self.fits + 1, self._install))}
+
+
+@pytest.mark.parametrize("k", [0, 2, 4])
+def test_background_work_is_installed_k_frames_late_and_a_busy_worker_refuses(k, monkeypatch):
+    monkeypatch.setitem(base._REGISTRY, "refitter", _Refitter)
+    made = []
+    monkeypatch.setattr(_Refitter, "__init__", lambda self: made.append(self))
+    s = load_scenario("mag0", "ci", ["protocol.transient_frames=0", "protocol.contrast_every=0",
+                                     "protocol.episode_frames=20"])
+    r = run(s, "refitter", frames=40, progress=False, record_actuators=(0,), background_frames={"fit": k, "episode": k})
+    ctrl = made[0]
+    # the fit asked at frame 5 is first used by the step of frame 5 + k (k = 0: that same step);
+    # the one asked at 8 finds the worker busy while the first is pending (k = 4: until frame 9);
+    # an episode's work, asked between frames 19 and 20, by the step of frame 20 + k
+    assert ctrl.asked == [(5, True), (8, k < 3)]
+    fits_seen = r.commands[:, 0, 0] / 1e-9  # the DM during frame t holds the step of frame t − 2
+    used_from = [t - 2 for t in range(3, 40) if round(fits_seen[t]) > round(fits_seen[t - 1])]
+    assert used_from == [5 + k] + ([8 + k] if k < 3 else []) + [20 + k]
+    assert r.summary["background_jobs"] == {"episode": 2, "fit": 1 + (k < 3)}
+    assert set(r.summary["background_ms"]) == {"episode", "fit"}
+
+
+@pytest.mark.parametrize("controller", ["lqg", "eof"])
+def test_a_late_identification_switches_exactly_k_frames_later(controller):
+    """The integrator runs on while the model is identified: the switch comes k_b frames after
+    the ideal loop's (EOF's refits, every 50 frames, go through the same worker)."""
+    s = load_scenario("mag0", "ci", ["protocol.transient_frames=0", "protocol.contrast_every=0",
+                                     "protocol.episodes=1", "protocol.episode_frames=100"])
+    settings = {"gain": 0.5, "integrator_gain": 0.4, "identification_frames": 60}
+    if controller == "eof":
+        settings |= {"refresh_frames": 50, "window_frames": 60}
+    switch = {}
+    for k in (0, 1, 4):
+        r = run(s, controller, frames=100, settings=settings, progress=False,
+                background_frames={"identification": k, "refit": k})
+        switch[k] = r.summary["switch_frame"]
+        assert r.summary["background_jobs"]["identification"] == 1
+        assert controller == "lqg" or r.summary["background_jobs"]["refit"] >= 2
+    assert switch == {0: 60, 1: 61, 4: 64}
+
+
 def test_the_schedule_holds_the_last_command_while_busy():
     sched = ComputeSchedule(2, "zero")
     assert sched.free(0)

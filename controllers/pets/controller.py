@@ -11,6 +11,7 @@ after each episode the ensemble is re-initialised and retrained on the last
 The settings and their defaults: ``controllers/pets/settings.py``.
 """
 
+import copy
 import math
 import time
 
@@ -123,17 +124,36 @@ class PETS(Controller):
         return x, y.flatten(0, 1), scales
 
     def end_episode(self, episode: int) -> dict[str, float]:
+        """Train a model on the logged window, as background work (``controllers.base.Background``):
+        the loop plans with the last installed model (or explores) until this one is installed."""
+        stats = {}
+
+        def compute():
+            trained, out = self._train()
+            stats.update(out)
+            return trained
+
+        if not self.background.submit("training", compute, self._install):
+            return {"train_samples": 0, "train_skipped": 1}  # the last training still runs (real-time mode)
+        return stats
+
+    def _install(self, trained) -> None:
+        if trained is not None:
+            self.model, self.scales, self.optimal = trained
+
+    def _train(self):
+        """((model, scales, optimal planner) or None, stats) from the logged window; no loop state changes."""
         t0 = time.perf_counter()
         s = self.settings
         if self.frames < HISTORY + 2 + s.batch_size:
-            return {"train_samples": 0}  # too short to learn from: keep exploring
+            return None, {"train_samples": 0}  # too short to learn from: keep exploring
         goes_on = self.model is not None and not s.reinitialise
         x, y, scales = self._dataset(self.scales if goes_on else None)  # goes on in the units it learned in
         if not (math.isfinite(scales.command * scales.residual * scales.action)
                 and bool(torch.isfinite(x).all() and torch.isfinite(y).all())):
-            return {"train_samples": 0}  # the loop diverged (the runner has opened it): keep the last model
+            return None, {"train_samples": 0}  # the loop diverged (the runner has opened it): keep the last model
         if goes_on:
-            model = self.model.train()
+            model = copy.deepcopy(self.model).train()  # the installed one plans on meanwhile
         else:
             seed = int(torch.randint(0, 2 ** 31 - 1, (1,), generator=self.rng, device=self.device))
             with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else []):
@@ -146,10 +166,10 @@ class PETS(Controller):
             fit = train_ensemble(model, x, y, self.grid.mask, s.epochs, s.batch_size, s.learning_rate, self.rng,
                                  weight_decay=s.weight_decay, holdout=s.holdout, patience=s.patience,
                                  least_squares_start=s.linear_skip)
-        self.model, self.scales = model.eval(), scales
+        optimal = None
         if s.planner == "optimal":
             basis = self.calibration.tensor("kl_basis", self.device, torch.float64)
-            self.optimal = OptimalPlanner(model, self.grid, basis, scales, s.horizon, s.action_penalty)
+            optimal = OptimalPlanner(model, self.grid, basis, scales, s.horizon, s.action_penalty)
         out = {"train_loss": round(fit.losses[-1], 5), "train_seconds": round(time.perf_counter() - t0, 3),
                "train_samples": int(x.shape[0]), "train_epochs": fit.epochs,
                "train_best_epoch": fit.best_epoch}
@@ -157,7 +177,7 @@ class PETS(Controller):
             variance = float((y[split(x.shape[0], s.holdout):] ** 2 * self.grid.mask).sum()
                              / (self.grid.mask.sum() * (x.shape[0] - split(x.shape[0], s.holdout))))
             out["heldout_nmse"] = round(fit.heldout_mse / max(variance, 1e-30), 5)
-        return out
+        return (model.eval(), scales, optimal), out
 
 
 def state_images(grid: ActuatorGrid, commands: torch.Tensor, residuals: torch.Tensor, scales: Scales) -> torch.Tensor:

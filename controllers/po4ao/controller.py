@@ -17,6 +17,7 @@ fed the ensemble mean (their ``train_dynamics``, ``train_policy``).
 The settings and their defaults: ``controllers/po4ao/settings.py``.
 """
 
+import copy
 import time
 
 import torch
@@ -79,64 +80,89 @@ class PO4AO(Controller):
 
     # -- learning ----------------------------------------------------------------
     def end_episode(self, episode: int) -> dict[str, float]:
+        """After the warm-up, train the model and the policy as background work
+        (``controllers.base.Background``): the loop runs on the installed policy (or the
+        warm-up integrator) until the trained copies are installed."""
         s = self.settings
         self.episode = episode + 1
         if self.episode < s.warmup_episodes:
             return {}
+        stats = {}
+
+        def compute():
+            trained, out = self._train()
+            stats.update(out)
+            return trained
+
+        if not self.background.submit("training", compute, self._install):
+            return {"train_skipped": 1}  # the last training still runs (real-time mode)
+        return stats
+
+    def _install(self, trained) -> None:
+        self.model, self.policy, self.model_opt, self.policy_opt, self.scales = trained
+
+    def _train(self):
+        """((model, policy, their optimisers, scales), stats): the installed networks trained
+        on as copies (built on the first call); no loop state changes."""
+        s = self.settings
         t0 = time.perf_counter()
         first = self.model is None
         if first:
             self.warmup_frames = len(self.r_log)
-            self._build()
+            nets = self._build()
+        else:  # one deepcopy, so each optimiser keeps pointing at its own network's copy
+            nets = copy.deepcopy((self.model, self.policy, self.model_opt, self.policy_opt, self.scales))
+        model, policy, model_opt, policy_opt, scales = nets
         r, a = torch.stack(self.r_log), torch.stack(self.a_log)  # (T, B, n_act)
-        windows = Windows(r / self.scales[0], a / self.scales[1], self.warmup_frames, s.warmup_fraction)
+        windows = Windows(r / scales[0], a / scales[1], self.warmup_frames, s.warmup_fraction)
         if s.model == "linear":
-            model_loss = self._fit_linear(r / self.scales[0], a / self.scales[1])
+            model_loss = self._fit_linear(model, r / scales[0], a / scales[1])
         else:
-            model_loss = self._train_model(windows, s.model_steps_warmup if first else s.model_steps)
-        policy_loss = self._train_policy(windows, s.policy_steps_warmup if first else s.policy_steps)
-        return {"model_loss": round(model_loss, 5), "policy_loss": round(policy_loss, 5),
-                "train_seconds": round(time.perf_counter() - t0, 3)}
+            model_loss = self._train_model(model, model_opt, windows, s.model_steps_warmup if first else s.model_steps)
+        policy_loss = self._train_policy(policy, policy_opt, model, scales, windows,
+                                         s.policy_steps_warmup if first else s.policy_steps)
+        return nets, {"model_loss": round(model_loss, 5), "policy_loss": round(policy_loss, 5),
+                      "train_seconds": round(time.perf_counter() - t0, 3)}
 
     def _build(self):
-        """Model, policy and optimisers, seeded from the run's generator; the scales (rms of r
-        and a over the warm-up) fixed from here on, as the networks train on across episodes."""
+        """Model, policy, their optimisers and the scales (rms of r and a over the warm-up, fixed
+        from here on, as the networks train on across episodes), seeded from the run's generator."""
         s = self.settings
         r, a = torch.stack(self.r_log), torch.stack(self.a_log)
-        self.scales = (max(float(r.pow(2).mean().sqrt()), 1e-12), max(float(a.pow(2).mean().sqrt()), 1e-12))
+        scales = (max(float(r.pow(2).mean().sqrt()), 1e-12), max(float(a.pow(2).mean().sqrt()), 1e-12))
         seed = int(torch.randint(0, 2 ** 31 - 1, (1,), generator=self.rng, device=self.device))
         with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else []):
             torch.manual_seed(seed)
             # their ConvDynamics: the mean of r_{t+1}; the linear model is the ensemble's linear skip map
             # alone (its hidden path zeroed), so that path is built at its smallest: one map
             linear = s.model == "linear"
-            self.model = ProbabilisticEnsemble(s.members, 1 if linear else s.hidden, action_input=True,
-                                               predicts_change=False, linear_skip=linear, in_channels=2 * s.history)
-            self.policy = Policy(s.history, s.hidden, self.grid, self.P, s.action_clip_m / self.scales[1])
-        self.model.to(self.device, self.dtype)
-        self.policy.to(self.device, self.dtype)
-        self.model_opt = torch.optim.Adam(self.model.parameters(), lr=s.model_lr)
-        self.policy_opt = torch.optim.Adam(self.policy.net.parameters(), lr=s.policy_lr)
+            model = ProbabilisticEnsemble(s.members, 1 if linear else s.hidden, action_input=True,
+                                          predicts_change=False, linear_skip=linear, in_channels=2 * s.history)
+            policy = Policy(s.history, s.hidden, self.grid, self.P, s.action_clip_m / scales[1])
+        model.to(self.device, self.dtype)
+        policy.to(self.device, self.dtype)
+        return (model, policy, torch.optim.Adam(model.parameters(), lr=s.model_lr),
+                torch.optim.Adam(policy.net.parameters(), lr=s.policy_lr), scales)
 
-    def _train_model(self, windows: "Windows", steps: int) -> float:
+    def _train_model(self, model, opt, windows: "Windows", steps: int) -> float:
         """MSE of every member's mean r̂_{t+1} on its own batch of windows, active pixels."""
         s, e, mask = self.settings, self.settings.members, self.grid.mask
-        self.model.train()
+        model.train()
         loss = torch.zeros(())
         for _ in range(steps):
             r, a = windows.sample(s.batch_size * e, self.rng, s.history + 1)  # (N, n + 1, n_act) each, oldest first
             x = model_input(self.grid, r[:, :-1], a[:, :-1]).view(e, s.batch_size, -1, *mask.shape).transpose(0, 1)
-            mean, _ = self.model(x)  # (b, E, H, W)
+            mean, _ = model(x)  # (b, E, H, W)
             target = self.grid.to_image(r[:, -1]).view(e, s.batch_size, *mask.shape).transpose(0, 1)
             loss = ((mean - target) ** 2 * mask).sum() / (mask.sum() * mean.shape[0] * e)
-            self.model_opt.zero_grad(set_to_none=True)
+            opt.zero_grad(set_to_none=True)
             loss.backward()
-            torch.nn.utils.clip_grad_norm_(self.model.parameters(), s.clip_norm)
-            self.model_opt.step()
-        self.model.eval()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), s.clip_norm)
+            opt.step()
+        model.eval()
         return float(loss.detach())
 
-    def _fit_linear(self, r: torch.Tensor, a: torch.Tensor) -> float:
+    def _fit_linear(self, model, r: torch.Tensor, a: torch.Tensor) -> float:
         """Least squares of r_{t+1} on every logged window (T, B, n_act normalised), PETS's
         ``fit_linear``; its residual variance (normalised units)."""
         n = self.settings.history
@@ -144,24 +170,24 @@ class PO4AO(Controller):
         win = t[:, None] + torch.arange(-n + 1, 1, device=r.device)  # (S, n): t−n+1 … t
         rw, aw = r[win].transpose(1, 2).flatten(0, 1), a[win].transpose(1, 2).flatten(0, 1)  # (S·B, n, n_act)
         target = r[t + 1].flatten(0, 1)
-        return fit_linear(self.model, model_input(self.grid, rw, aw), self.grid.to_image(target), self.grid.mask).losses[0]
+        return fit_linear(model, model_input(self.grid, rw, aw), self.grid.to_image(target), self.grid.mask).losses[0]
 
-    def _train_policy(self, windows: "Windows", steps: int) -> float:
+    def _train_policy(self, policy, opt, model, scales, windows: "Windows", steps: int) -> float:
         s = self.settings
-        weight = s.action_penalty * (self.scales[1] / self.scales[0]) ** 2  # λ in the normalised units
-        for p in self.model.parameters():
+        weight = s.action_penalty * (scales[1] / scales[0]) ** 2  # λ in the normalised units
+        for p in model.parameters():
             p.requires_grad_(False)
-        self.policy.train()
+        policy.train()
         loss = torch.zeros(())
         for _ in range(steps):
             r, a = windows.sample(s.batch_size, self.rng, s.history)  # a_t of the window's last frame unused
-            loss = rollout_loss(self.policy, self.model, self.grid, r, a[:, :-1], s.horizon, weight)
-            self.policy_opt.zero_grad(set_to_none=True)
+            loss = rollout_loss(policy, model, self.grid, r, a[:, :-1], s.horizon, weight)
+            opt.zero_grad(set_to_none=True)
             loss.backward()
-            self.policy_opt.step()
-        for p in self.model.parameters():
+            opt.step()
+        for p in model.parameters():
             p.requires_grad_(True)
-        self.policy.eval()
+        policy.eval()
         return float(loss.detach())
 
     def info(self) -> dict:

@@ -10,9 +10,11 @@ where the ideal run itself is unstable). ``fig8``: Strehl against the compute
 speed-up (:data:`SPEEDUPS`, then ideal) on ``mag0``, seed 0, with the 2 ms frame budget
 marked as the speed-up at which each controller's step fits in one frame.
 
-A real-time run whose step fits in one frame (k = 0) is its ideal run exactly (the loop is
-the same, array for array: ``tests/test_realtime.py``), so where the ideal run's latency
-gives k = 0 the report takes the ideal run instead of computing a copy.
+A real-time run whose step and background work (refits, training) each fit in one frame
+(k = 0, every k_b = 0) is its ideal run exactly (the loop is the same, array for array:
+``tests/test_realtime.py``), so where the ideal run's times give that the report takes the
+ideal run instead of computing a copy. ``realtime_background_frames``: the k_b of each
+label of background work, label:k_b.
 """
 
 import sys
@@ -20,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..realtime import delay_frames
+from ..realtime import background_delays, delay_frames
 from ..store import RunSpec, RunStore, measured_latency_ms
 from ..sweep import sweep
 from .plan import CONTROLLERS, seeds_for
@@ -72,12 +74,15 @@ def _runs(specs, store: RunStore, jobs, progress) -> dict[str, object]:
 
 
 def _delay(ideal, spec: RunSpec, frame_ms: float) -> int:
-    """The k a measured real-time run of ``spec`` gets from its ideal run (the store's rule)."""
-    return delay_frames(measured_latency_ms(ideal) / 1e3, 1e3 / frame_ms, spec.compute_speedup)
+    """The most frames a measured real-time run of ``spec`` is late by, its step's k or a
+    background k_b (the store's rule, from its ideal run); 0: it is its ideal run."""
+    rate, x = 1e3 / frame_ms, spec.compute_speedup
+    background = background_delays(ideal.summary.get("background_ms", {}), rate, x)
+    return max([delay_frames(measured_latency_ms(ideal) / 1e3, rate, x), *background.values()])
 
 
 def _needed(specs, have: dict, frame_ms: float) -> list[RunSpec]:
-    """The measured specs whose k > 0 (the others are their ideal runs)."""
+    """The measured specs late by a frame or more (the others are their ideal runs)."""
     out = []
     for sp in specs:
         ideal = have.get(sp.ideal().key())
@@ -133,6 +138,9 @@ def make_realtime_table(profile: str, out_dir=None, store=None, jobs=None, progr
                 "latency_ms_p99": round(float(np.median([r.summary["latency_ms_p99"] for r in ideal])), 4),
                 "realtime_delay_frames": int(np.median([r.summary.get("realtime_delay_frames", 0) for r in measured]))
                 if measured else None,
+                "realtime_background_frames": " ".join(
+                    f"{label}:{k}" for label, k in measured[0].summary.get("realtime_background_frames", {}).items())
+                or None if measured else None,
                 "stable_realtime": all(bool(first_loop(r.summary["stable"])) for r in measured) if measured else None,
                 "latency_budget_ms": budget if grid else None,
                 "strehl_by_latency_ms": " ".join(f"{lat:g}:{s:.4f}" for lat, s in grid) or None})
