@@ -94,7 +94,8 @@ class PO4AO(Controller):
             stats.update(out)
             return trained
 
-        if not self.background.submit("training", compute, self._install):
+        label = "first_training" if self.model is None else "training"  # the long one (*_steps_warmup), the later ones
+        if not self.background.submit(label, compute, self._install):
             return {"train_skipped": 1}  # the last training still runs (real-time mode)
         return stats
 
