@@ -41,7 +41,8 @@ import numpy as np
 from .errors import AobenchError
 from .version import code_version, controller_source
 
-__all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "default_store_root", "measured_latency_ms"]
+__all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "default_store_root", "measured_latency_ms",
+           "realtime_frames"]
 
 RUN_FORMAT = 1
 _HOST = socket.gethostname().replace("-", "_")
@@ -151,6 +152,17 @@ class RunSpec:
 def measured_latency_ms(ideal: "StoredRun") -> float:
     """The step time L (ms) a ``--realtime measured`` run takes from its ideal run: the p99 act() time."""
     return float(ideal.summary["latency_ms_p99"])
+
+
+def realtime_frames(spec: "RunSpec", ideal: "StoredRun", frame_rate_hz: float) -> tuple[float, int, dict[str, int]]:
+    """(L ms, k, k_b per label of background work) of a real-time run of ``spec`` from its
+    ideal run: L is ``spec.latency_ms`` (fixed) or the ideal run's p99 step (measured); the
+    background work's times are the ideal run's; both divided by ``spec.compute_speedup``."""
+    from .realtime import background_delays, delay_frames
+    latency_ms = float(spec.latency_ms) if spec.realtime == "fixed" else measured_latency_ms(ideal)
+    x = spec.compute_speedup
+    return (latency_ms, delay_frames(latency_ms / 1e3, frame_rate_hz, x),
+            background_delays(ideal.summary.get("background_ms", {}), frame_rate_hz, x))
 
 
 @dataclass
@@ -432,17 +444,12 @@ class RunStore:
         """(k, k_b per label of background work, summary fields) of a real-time run; (None,
         None, {}) in ideal mode. "measured" takes the step time, both modes the background
         work's times, from the ideal run (computed here if the store lacks it)."""
-        from .realtime import background_delays, delay_frames
         if spec.realtime == "off":
             return None, None, {}
-        fields = {"realtime": spec.realtime, "compute_speedup": spec.compute_speedup}
         ideal = self.get(spec.ideal(), progress=progress)
-        fields["realtime_ideal_key"] = ideal.key
-        latency_ms = float(spec.latency_ms) if spec.realtime == "fixed" else measured_latency_ms(ideal)
-        fields["realtime_latency_ms"] = latency_ms
-        rate = scenario.plant.frame_rate_hz
-        background = background_delays(ideal.summary.get("background_ms", {}), rate, spec.compute_speedup)
-        return delay_frames(latency_ms / 1e3, rate, spec.compute_speedup), background, fields
+        latency_ms, k, background = realtime_frames(spec, ideal, scenario.plant.frame_rate_hz)
+        return k, background, {"realtime": spec.realtime, "compute_speedup": spec.compute_speedup,
+                               "realtime_ideal_key": ideal.key, "realtime_latency_ms": latency_ms}
 
     def _publish(self, tmp: Path, key: str) -> None:
         """Put the run in place (under the run's exclusive lock, so no reader sees the swap)."""

@@ -22,8 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..realtime import background_delays, delay_frames
-from ..store import RunSpec, RunStore, measured_latency_ms
+from ..store import RunSpec, RunStore, realtime_frames
 from ..sweep import sweep
 from .plan import CONTROLLERS, seeds_for
 from .tables import csv_text, first_loop, markdown_table
@@ -75,10 +74,9 @@ def _runs(specs, store: RunStore, jobs, progress) -> dict[str, object]:
 
 def _delay(ideal, spec: RunSpec, frame_ms: float) -> int:
     """The most frames a measured real-time run of ``spec`` is late by, its step's k or a
-    background k_b (the store's rule, from its ideal run); 0: it is its ideal run."""
-    rate, x = 1e3 / frame_ms, spec.compute_speedup
-    background = background_delays(ideal.summary.get("background_ms", {}), rate, x)
-    return max([delay_frames(measured_latency_ms(ideal) / 1e3, rate, x), *background.values()])
+    background k_b (the store's rule); 0: it is its ideal run."""
+    _, k, background = realtime_frames(spec, ideal, 1e3 / frame_ms)
+    return max([k, *background.values()])
 
 
 def _needed(specs, have: dict, frame_ms: float) -> list[RunSpec]:
