@@ -1,0 +1,152 @@
+"""``python -m suite.tools.pets_runaway [--scenario S] [--seeds 0,1,2]``: does the model a PETS
+loop ran on predict whether it runs away, and along which KL modes? (issue 22's yardstick
+for the runaways).
+
+PETS holds its last model from the end of learning on; at ``ci`` some mag9 seeds run away
+hundreds of frames later, and a mag10 seed right after its first model. For each seed the stored ``ci`` run is recomputed the way
+the store computed it (its spec, settings and thread count; the tool checks that the
+replay gives the stored Strehl and runaway frame), with two taps: the controller at the
+tap frame (below), and every command from then on.
+
+- Predicted: that controller's model and horizon-2 planner linearised along every KL mode
+  (``pets_probe.linearised_planner``): the spectral radius ρ of the loop each mode makes
+  with the plant; ρ ≥ 1 runs away, by a factor ρ per frame.
+- Measured: the commands' KL coefficients c = B⁺v from the tap on; per mode the growth per
+  frame fitted to the log of its 10-frame rms over the last ``window`` frames before the
+  runaway's onset (the first frame whose residual exceeds the turbulence; else the run's
+  end), and its rms there over its rms in the first frames after the tap.
+
+The tap is the first frame after learning, or, for a loop lost while learning, the first
+frame of the episode it was lost in (the model it ran on).
+
+The yardstick holds when the runs with a mode of ρ ≥ 1 are the runs that run away, and the
+modes that grow are the ones predicted unstable, at about their ρ.
+"""
+
+import argparse
+import copy
+import json
+
+import numpy as np
+import torch
+
+from controllers.base import get_controller
+from suite.store import RunSpec, RunStore
+
+from .pets_probe import linearised_planner
+
+__all__ = ["replay", "modal_growth", "runaway_onset", "runaway_yardstick"]
+
+BLOCK = 10  # frames per rms block of the measured growth
+
+
+def replay(spec: RunSpec, tap_frame: int, progress: bool = True):
+    """Recompute ``spec`` as the store does, tapping its controller: (RunResult, the controller
+    as it is when handed frame ``tap_frame`` (a deep copy), commands (n, n_act) m of frames
+    ``tap_frame`` on, their frames (n,))."""
+    from suite.runner import run
+    from suite.threads import fixed_threads
+    from suite.tuning import resolve_settings
+    cls = get_controller(spec.controller)
+    scenario = spec.load()
+    taps, act = {"commands": [], "frames": []}, cls.act
+
+    def tapped(self, obs):
+        if obs.frame == tap_frame:
+            taps["controller"] = copy.deepcopy(self)
+        v = act(self, obs)
+        if obs.frame >= tap_frame:
+            taps["commands"].append(v[0].detach().double().cpu().numpy())
+            taps["frames"].append(obs.frame)
+        return v
+
+    cls.act = tapped
+    try:
+        with fixed_threads(spec.threads):
+            settings = resolve_settings(scenario, spec.controller, dict(spec.settings), spec.device)
+            result = run(scenario, spec.controller, seed=spec.seed, frames=spec.frames, settings=settings,
+                         device=spec.device, progress=progress)
+    finally:
+        cls.act = act
+    return result, taps.get("controller"), np.array(taps["commands"]), np.array(taps["frames"])
+
+
+def modal_growth(coefficients: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per mode of ``coefficients`` (T, K), consecutive frames: the growth per frame, exp of
+    the least-squares slope of log(rms of each block of BLOCK frames) over the last
+    ``window`` frames, and the last block's rms over the first block's. Both (K,)."""
+    n = coefficients.shape[0] // BLOCK
+    blocks = np.sqrt(np.mean(coefficients[-n * BLOCK:].reshape(n, BLOCK, -1) ** 2, axis=1))  # (n, K)
+    last = blocks[-max(2, min(n, window // BLOCK)):]
+    t = (np.arange(last.shape[0]) - (last.shape[0] - 1) / 2) * BLOCK
+    slope = (t[:, None] * np.log(np.maximum(last, 1e-30))).sum(0) / (t ** 2).sum()
+    return np.exp(slope), blocks[-1] / np.maximum(blocks[0], 1e-30)
+
+
+def runaway_onset(residual_rms: np.ndarray, open_loop_rms: np.ndarray) -> int | None:
+    """The first frame whose residual exceeds the open-loop turbulence, None if none: where a
+    loop has run away. The run's ``unstable_frame`` looks only at the evaluation, so a loop
+    lost while learning shows there as the evaluation's first checked frame."""
+    over = np.flatnonzero(residual_rms > open_loop_rms)
+    return int(over[0]) if over.size else None
+
+
+def runaway_yardstick(scenario: str, seed: int, window: int = 100, store: RunStore | None = None,
+                      progress: bool = True) -> dict:
+    """One seed's prediction against its run (``ci`` PETS). The tap is the model the loop ran
+    on when it ran away: the one installed at the start of that episode, or, after learning,
+    the last one."""
+    store = store or RunStore()
+    spec = RunSpec(scenario, "pets", "ci", seed)
+    stored = store.get(spec, progress=progress)
+    frames_npz = np.load(store.root / spec.key() / "frames.npz")
+    onset = runaway_onset(frames_npz["residual_rms_m"][0], frames_npz["open_loop_rms_m"][0])
+    proto = spec.load().protocol
+    learn = proto.episodes * proto.episode_frames
+    tap = learn if onset is None or onset >= learn else onset // proto.episode_frames * proto.episode_frames
+    result, ctrl, commands, frames = replay(spec, tap, progress)
+    s = result.summary
+    radius = linearised_planner(ctrl)["radius"]
+    end = onset if onset is not None else frames[-1] + 1
+    keep = (frames < end) & np.isfinite(commands).all(1)
+    basis = ctrl.calibration.tensor("kl_basis", "cpu", torch.float64).numpy()
+    c = commands[keep] @ np.linalg.pinv(basis).T  # (n, K) KL coefficients of the command, m
+    growth, ratio = modal_growth(c, window)
+    top = np.argsort(ratio)[::-1][:5]
+    return {
+        "scenario": scenario, "seed": seed, "strehl_h": s["strehl_h"], "unstable_frame": s["unstable_frame"],
+        "stored_strehl_h": stored.summary["strehl_h"], "stored_unstable_frame": stored.summary["unstable_frame"],
+        "runaway_onset": onset, "tap_frame": tap,
+        "predicted_unstable_modes": [int(k) + 1 for k in np.flatnonzero(radius >= 1)],
+        "max_radius": round(float(radius.max()), 3), "max_radius_mode": int(radius.argmax()) + 1,
+        "growing": [{"mode": int(k) + 1, "radius": round(float(radius[k]), 3),
+                     "growth_per_frame": round(float(growth[k]), 4), "amplitude_ratio": round(float(ratio[k]), 2)}
+                    for k in top],
+    }
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m suite.tools.pets_runaway")
+    p.add_argument("--scenario", default="mag9")
+    p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--window", type=int, default=100, help="frames before the runaway of the measured growth fit")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    for seed in (int(x) for x in args.seeds.split(",")):
+        r = runaway_yardstick(args.scenario, seed, args.window)
+        if args.json:
+            print(json.dumps(r))
+            continue
+        same = (r["stored_strehl_h"], r["stored_unstable_frame"]) == (r["strehl_h"], r["unstable_frame"])
+        print(f"{args.scenario} seed {seed}: Strehl {r['strehl_h']}, runaway at {r['unstable_frame']}, from frame "
+              f"{r['runaway_onset']} on (residual above the turbulence); the model of frame {r['tap_frame']} on "
+              f"(stored run: {r['stored_strehl_h']}, {r['stored_unstable_frame']}: "
+              f"{'the same' if same else 'DIFFERENT'}); predicted unstable modes (ρ ≥ 1): "
+              f"{r['predicted_unstable_modes'] or 'none'}, max ρ {r['max_radius']} (mode {r['max_radius_mode']})")
+        print(f"  {'mode':>4s} {'ρ':>6s} {'growth/frame':>12s} {'rms ratio':>9s}   (the 5 modes that grew most)")
+        for g in r["growing"]:
+            print(f"  {g['mode']:4d} {g['radius']:6.3f} {g['growth_per_frame']:12.4f} {g['amplitude_ratio']:9.2f}")
+
+
+if __name__ == "__main__":
+    main()
