@@ -44,3 +44,45 @@ def test_the_runaway_onset_is_the_first_frame_above_the_turbulence():
     assert runaway_onset(res, ol) is None
     res[[17, 30]] = 150e-9
     assert runaway_onset(res, ol) == 17
+
+
+def test_the_planner_linearised_from_perturbations_is_the_closed_form_law():
+    """With the exact delay model the optimal plan is a_t = −P(r_t + a_{t−1}) (the deadbeat
+    loop, radius 0): the perturbation fit recovers gains (0, −1, 0, 0, −1, 0, 0, 0) on every
+    KL mode; with the model's response at g = 0.4 the planner over-corrects by 1/g and every
+    mode runs away (radius √1.5), as ``pets_probe``'s linearisation says."""
+    import torch
+    from controllers.base import Observation
+    from controllers.pets.controller import PETS
+    from controllers.pets.optimal import OptimalPlanner
+    from scenarios import load_scenario
+    from suite.calibration import calibrate
+    from suite.plant import Plant
+    from suite.settings import controller_settings
+    from suite.tools.pets_probe import exact_delay_model, linearised_planner
+    from suite.tools.pets_runaway import planner_gains
+    s = load_scenario("mag0", "ci")
+    ctrl = PETS()
+    ctrl.reset(calibrate(s), torch.Generator().manual_seed(0),
+               controller_settings(PETS, s.controllers.get("pets", {}), {"integrator_gain": 0.5}))
+    plant = Plant(s.plant, seed=0)
+    for t in range(100):
+        plant.apply(ctrl.act(Observation(t, plant.measure())))
+        plant.step()
+    ctrl.model = exact_delay_model(ctrl)
+    _, _, sc = ctrl._dataset(ctrl.scales)
+    basis = ctrl.calibration.tensor("kl_basis", ctrl.device, torch.float64)
+
+    def optimum(state):
+        return OptimalPlanner(ctrl.model, ctrl.grid, basis, sc, ctrl.settings.horizon, 0.0)(state)[:, 0]
+
+    fit = planner_gains(ctrl, optimum, pairs=60)
+    law = np.zeros(8)
+    law[[1, 4]] = -1.0
+    assert np.abs(fit["gain"] - law).max() < 0.05
+    assert fit["radius"].max() < 0.3  # a 5-fold root at 0 moves as ε^⅕
+    with torch.no_grad():
+        ctrl.model.conv1.weight.mul_(0.4)
+    fit = planner_gains(ctrl, optimum, pairs=60)
+    lin = linearised_planner(ctrl, samples=10)["radius"]
+    assert np.allclose(fit["radius"], lin, atol=0.1) and fit["radius"].min() > 1.1

@@ -8,9 +8,11 @@ the store computed it (its spec, settings and thread count; the tool checks that
 replay gives the stored Strehl and runaway frame), with two taps: the controller at the
 tap frame (below), and every command from then on.
 
-- Predicted: that controller's model and horizon-2 planner linearised along every KL mode
-  (``pets_probe.linearised_planner``): the spectral radius ρ of the loop each mode makes
-  with the plant; ρ ≥ 1 runs away, by a factor ρ per frame.
+- Predicted: that controller's model and horizon-2 planner linearised along every KL mode,
+  twice: the model's optimum (``pets_probe.linearised_planner``) and CEM as it runs, fitted
+  to random two-sided perturbations of logged states (:func:`planner_gains`): the spectral
+  radius ρ of the loop each mode makes with the plant; ρ ≥ 1 runs away, by a factor ρ per
+  frame.
 - Measured: the commands' KL coefficients c = B⁺v from the tap on; per mode the growth per
   frame fitted to the log of its 10-frame rms over the last ``window`` frames before the
   runaway's onset (the first frame whose residual exceeds the turbulence; else the run's
@@ -71,6 +73,42 @@ def replay(spec: RunSpec, tap_frame: int, progress: bool = True):
     return result, taps.get("controller"), np.array(taps["commands"]), np.array(taps["frames"])
 
 
+def planner_gains(ctrl, planner=None, pairs: int = 100, amplitude: float = 0.03, seed: int = 0) -> dict:
+    """The planner as it runs, linearised along each KL mode from two-sided random
+    perturbations of the window's last ``pairs`` logged states (all modes and channels at
+    once, ±``amplitude`` normalised units of image rms per mode and channel; the same
+    sampling noise for both sides): per mode the least-squares gains g (8,) of a_t's mode
+    coefficient on the mode's (v_{t−1}, a_{t−1}, a_{t−2}, a_{t−3}, r_t, r_{t−1}, r_{t−2},
+    r_{t−3}), physical, and the radius of the loop that law makes with the plant
+    (``pets_probe._closed_loop_radius``). ``planner(state (B, 8, H, W)) → a_t (B, n_act)`` m;
+    None: the controller's CEM with its initial-mean rule (``previous``: a_{t−1} of the
+    state; else 0). {"gain": (K, 8), "radius": (K,)}."""
+    from controllers.pets.planner import plan
+    from .pets_probe import _closed_loop_radius
+    x, _, sc = ctrl._dataset(ctrl.scales)
+    base = x[-min(pairs, x.shape[0]):, :8]
+    n, dtype = base.shape[0], base.dtype
+    basis = ctrl.calibration.tensor("kl_basis", ctrl.device, torch.float64)  # (n_act, K)
+    img = ctrl.grid.to_image(basis.T.to(dtype))  # (K, H, W): a unit coefficient of each mode, m
+    size = img.pow(2).sum((-2, -1)).div(ctrl.grid.mask.sum()).sqrt()  # (K,) image rms over the actuators
+    units = torch.tensor([sc.command] + [sc.action] * 3 + [sc.residual] * 4, dtype=torch.float64)
+    gen = torch.Generator().manual_seed(seed)
+    sign = torch.randint(0, 2, (n, img.shape[0], 8), generator=gen).to(dtype) * 2 - 1  # (n, K, 8)
+    delta = torch.einsum("nkc,khw->nchw", sign * amplitude / size[None, :, None].to(dtype), img)
+    u = sign.double() * amplitude / size[None, :, None].double() * units  # (n, K, 8) coefficients, physical
+    if planner is None:
+        def planner(state):
+            initial = (ctrl.grid.to_vector(state[:, 1]) * sc.action if ctrl.settings.initial_mean == "previous"
+                       else torch.zeros(state.shape[0], basis.shape[0], dtype=dtype))
+            with torch.inference_mode():
+                return plan(ctrl.model, ctrl.grid, ctrl.P, state, initial, sc, ctrl.cem,
+                            torch.Generator().manual_seed(seed + 1))[:, 0]
+    pinv = torch.linalg.pinv(basis)  # (K, n_act)
+    da = (planner(base + delta).double() - planner(base - delta).double()) / 2 @ pinv.T  # (n, K)
+    gain = np.stack([np.linalg.lstsq(u[:, k].numpy(), da[:, k].numpy(), rcond=None)[0] for k in range(u.shape[1])])
+    return {"gain": gain, "radius": np.array([_closed_loop_radius(g) for g in gain])}
+
+
 def modal_growth(coefficients: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
     """Per mode of ``coefficients`` (T, K), consecutive frames: the growth per frame, exp of
     the least-squares slope of log(rms of each block of BLOCK frames) over the last
@@ -92,7 +130,7 @@ def runaway_onset(residual_rms: np.ndarray, open_loop_rms: np.ndarray) -> int | 
 
 
 def runaway_yardstick(scenario: str, seed: int, window: int = 100, store: RunStore | None = None,
-                      progress: bool = True) -> dict:
+                      progress: bool = True, save: str | None = None) -> dict:
     """One seed's prediction against its run (``ci`` PETS). The tap is the model the loop ran
     on when it ran away: the one installed at the start of that episode, or, after learning,
     the last one."""
@@ -107,6 +145,9 @@ def runaway_yardstick(scenario: str, seed: int, window: int = 100, store: RunSto
     result, ctrl, commands, frames = replay(spec, tap, progress)
     s = result.summary
     radius = linearised_planner(ctrl)["radius"]
+    cem = planner_gains(ctrl)["radius"]
+    if save:
+        torch.save(ctrl, f"{save}/pets-{scenario}-seed{seed}-frame{tap}.pt")
     end = onset if onset is not None else frames[-1] + 1
     keep = (frames < end) & np.isfinite(commands).all(1)
     basis = ctrl.calibration.tensor("kl_basis", "cpu", torch.float64).numpy()
@@ -119,7 +160,9 @@ def runaway_yardstick(scenario: str, seed: int, window: int = 100, store: RunSto
         "runaway_onset": onset, "tap_frame": tap,
         "predicted_unstable_modes": [int(k) + 1 for k in np.flatnonzero(radius >= 1)],
         "max_radius": round(float(radius.max()), 3), "max_radius_mode": int(radius.argmax()) + 1,
-        "growing": [{"mode": int(k) + 1, "radius": round(float(radius[k]), 3),
+        "cem_unstable_modes": [int(k) + 1 for k in np.flatnonzero(cem >= 1)],
+        "cem_max_radius": round(float(cem.max()), 3), "cem_max_radius_mode": int(cem.argmax()) + 1,
+        "growing": [{"mode": int(k) + 1, "radius": round(float(radius[k]), 3), "cem_radius": round(float(cem[k]), 3),
                      "growth_per_frame": round(float(growth[k]), 4), "amplitude_ratio": round(float(ratio[k]), 2)}
                     for k in top],
     }
@@ -131,9 +174,10 @@ def main(argv=None):
     p.add_argument("--seeds", default="0,1,2")
     p.add_argument("--window", type=int, default=100, help="frames before the runaway of the measured growth fit")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--save", metavar="DIR", help="also save the tapped controller there (torch.save)")
     args = p.parse_args(argv)
     for seed in (int(x) for x in args.seeds.split(",")):
-        r = runaway_yardstick(args.scenario, seed, args.window)
+        r = runaway_yardstick(args.scenario, seed, args.window, save=args.save)
         if args.json:
             print(json.dumps(r))
             continue
@@ -142,10 +186,13 @@ def main(argv=None):
               f"{r['runaway_onset']} on (residual above the turbulence); the model of frame {r['tap_frame']} on "
               f"(stored run: {r['stored_strehl_h']}, {r['stored_unstable_frame']}: "
               f"{'the same' if same else 'DIFFERENT'}); predicted unstable modes (ρ ≥ 1): "
-              f"{r['predicted_unstable_modes'] or 'none'}, max ρ {r['max_radius']} (mode {r['max_radius_mode']})")
-        print(f"  {'mode':>4s} {'ρ':>6s} {'growth/frame':>12s} {'rms ratio':>9s}   (the 5 modes that grew most)")
+              f"{r['predicted_unstable_modes'] or 'none'}, max ρ {r['max_radius']} (mode {r['max_radius_mode']}); "
+              f"with CEM as it runs: {r['cem_unstable_modes'] or 'none'}, max ρ {r['cem_max_radius']} "
+              f"(mode {r['cem_max_radius_mode']})")
+        print(f"  {'mode':>4s} {'ρ optimum':>9s} {'ρ CEM':>6s} {'growth/frame':>12s} {'rms ratio':>9s}   (the 5 modes that grew most)")
         for g in r["growing"]:
-            print(f"  {g['mode']:4d} {g['radius']:6.3f} {g['growth_per_frame']:12.4f} {g['amplitude_ratio']:9.2f}")
+            print(f"  {g['mode']:4d} {g['radius']:9.3f} {g['cem_radius']:6.3f} {g['growth_per_frame']:12.4f} "
+                  f"{g['amplitude_ratio']:9.2f}")
 
 
 if __name__ == "__main__":
