@@ -86,3 +86,30 @@ def test_the_planner_linearised_from_perturbations_is_the_closed_form_law():
     fit = planner_gains(ctrl, optimum, pairs=60)
     lin = linearised_planner(ctrl, samples=10)["radius"]
     assert np.allclose(fit["radius"], lin, atol=0.1) and fit["radius"].min() > 1.1
+
+
+def test_the_coupled_linearisation_of_the_exact_delay_model():
+    """The exact model gives the deadbeat law a_t = −(r_t + a_{t−1}) on the coupled modes as
+    well (radius ~0); its response at 0.4 over-corrects every mode (radius √1.5)."""
+    import torch
+    from suite.tools.pets_probe import exact_delay_model
+    from suite.tools.pets_runaway import coupled_radius
+    from tests._pets import reset_pets
+    from controllers.base import Observation
+    from suite.plant import Plant
+    from scenarios import load_scenario
+    ctrl = reset_pets({})
+    plant = Plant(load_scenario("mag0", "ci").plant, seed=0)
+    for t in range(100):
+        plant.apply(ctrl.act(Observation(t, plant.measure())))
+        plant.step()
+    ctrl.model = exact_delay_model(ctrl)
+    fit = coupled_radius(ctrl, samples=10)
+    k = fit["law"].shape[0]
+    law = np.zeros((k, 8 * k))
+    law[:, k:2 * k] = law[:, 4 * k:5 * k] = -np.eye(k)
+    assert np.abs(fit["law"] - law).max() < 0.02
+    assert fit["radius"] < 0.3
+    with torch.no_grad():
+        ctrl.model.conv1.weight.mul_(0.4)
+    assert abs(coupled_radius(ctrl, samples=10)["radius"] - np.sqrt(1.5)) < 0.1

@@ -13,6 +13,7 @@ tap frame (below), and every command from then on.
   to random two-sided perturbations of logged states (:func:`planner_gains`): the spectral
   radius ρ of the loop each mode makes with the plant; ρ ≥ 1 runs away, by a factor ρ per
   frame.
+  With the modes coupled (:func:`coupled_radius`), the optimum's loop as one matrix.
 - Measured: the commands' KL coefficients c = B⁺v from the tap on; per mode the growth per
   frame fitted to the log of its 10-frame rms over the last ``window`` frames before the
   runaway's onset (the first frame whose residual exceeds the turbulence; else the run's
@@ -37,7 +38,7 @@ from suite.store import RunSpec, RunStore
 
 from .pets_probe import linearised_planner
 
-__all__ = ["replay", "modal_growth", "runaway_onset", "runaway_yardstick"]
+__all__ = ["replay", "planner_gains", "coupled_radius", "modal_growth", "runaway_onset", "runaway_yardstick"]
 
 BLOCK = 10  # frames per rms block of the measured growth
 
@@ -109,6 +110,65 @@ def planner_gains(ctrl, planner=None, pairs: int = 100, amplitude: float = 0.03,
     return {"gain": gain, "radius": np.array([_closed_loop_radius(g) for g in gain])}
 
 
+def coupled_radius(ctrl, samples: int = 50, amplitude: float = 0.3) -> dict:
+    """The model's optimum linearised with the KL modes coupled: the Jacobians of the mean
+    rollout (r̂_{t+1}, r̂_{t+2}) on all K modes of all 9 input channels, by central finite
+    differences around the window's last ``samples`` states (averaged), give the optimal
+    law a_t = −(Σ_h H_hᵀH_h)⁺ Σ_h H_hᵀ G_h s_t (H_h: the action's, G_h: the state's columns),
+    and the loop it makes with the plant r_t = v_{t−2} (no turbulence) is the 5K-state
+    companion form of v_t = v_{t−1} + a_t; {"radius": its spectral radius, "law": (K, 8K)}.
+    ``pets_probe.linearised_planner`` is the same with every mode on its own."""
+    x, _, sc = ctrl._dataset(ctrl.scales)
+    base = x[-min(samples, x.shape[0]):].clone()
+    base[:, 8] = 0
+    basis = ctrl.calibration.tensor("kl_basis", ctrl.device, torch.float64)
+    k_modes = basis.shape[1]
+    img = ctrl.grid.to_image(basis.T.to(base.dtype))  # (K, H, W) a unit coefficient, m
+    size = float(img.pow(2).sum((-2, -1)).div(ctrl.grid.mask.sum()).sqrt().mean())
+    units = [sc.command] + [sc.action] * 3 + [sc.residual] * 4 + [sc.action]
+    pinv = torch.linalg.pinv(basis)  # (K, n_act)
+    e = ctrl.model.members
+
+    def step(inp):
+        return ctrl.model(inp.unsqueeze(1).expand(-1, e, -1, -1, -1))[0]
+
+    def rollout(inp):  # (2, K) KL coefficients of the member-mean r̂_{t+1}, r̂_{t+2}, m, mean over samples
+        r1 = inp[:, 4:5] + step(inp)
+        r2 = []
+        for m in range(e):
+            nxt = torch.cat([inp[:, :1] + inp[:, 8:9] * sc.action / sc.command, inp[:, 8:9], inp[:, 1:3],
+                             r1[:, m:m + 1], inp[:, 4:7], torch.zeros_like(inp[:, :1])], 1)
+            r2.append(r1[:, m] + step(nxt)[:, m])
+        out = torch.stack([r1.mean(1), torch.stack(r2, 1).mean(1)])  # (2, S, H, W) normalised
+        return (ctrl.grid.to_vector(out).double() * sc.residual @ pinv.T).mean(1)
+
+    jac = np.zeros((2, k_modes, 9, k_modes))  # ∂(r̂_{t+1}, r̂_{t+2}) coefficients / ∂ input coefficients
+    with torch.no_grad():
+        for c in range(9):
+            for k in range(k_modes):
+                d = amplitude * img[k] / size  # normalised image of a coefficient amplitude·units[c]/size
+                plus, minus = base.clone(), base.clone()
+                plus[:, c] += d
+                minus[:, c] -= d
+                jac[:, :, c, k] = ((rollout(plus) - rollout(minus)) / (2 * amplitude * units[c] / size)).numpy()
+    h = jac[:, :, 8]  # (2, K, K)
+    g = jac[:, :, :8].reshape(2, k_modes, 8 * k_modes)
+    law = -np.linalg.pinv(sum(h[i].T @ h[i] for i in range(2))) @ sum(h[i].T @ g[i] for i in range(2))
+    # s_t in terms of X_t = (v_{t−1}, …, v_{t−5}): v_{t−1}; a_{t−i} = v_{t−i} − v_{t−i−1}; r_{t−i} = v_{t−i−2}
+    eye = np.eye(k_modes)
+    pick = np.zeros((8, 5))
+    pick[0, 0] = 1
+    for i in (1, 2, 3):
+        pick[i, i - 1], pick[i, i] = 1, -1
+    for i in range(4):
+        pick[4 + i, 1 + i] = 1
+    s_of_x = np.kron(pick, eye)  # (8K, 5K)
+    companion = np.zeros((5 * k_modes, 5 * k_modes))
+    companion[:k_modes] = np.kron(np.eye(1, 5), eye) + law @ s_of_x
+    companion[k_modes:, :-k_modes] = np.eye(4 * k_modes)
+    return {"radius": float(np.abs(np.linalg.eigvals(companion)).max()), "law": law}
+
+
 def modal_growth(coefficients: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
     """Per mode of ``coefficients`` (T, K), consecutive frames: the growth per frame, exp of
     the least-squares slope of log(rms of each block of BLOCK frames) over the last
@@ -146,6 +206,7 @@ def runaway_yardstick(scenario: str, seed: int, window: int = 100, store: RunSto
     s = result.summary
     radius = linearised_planner(ctrl)["radius"]
     cem = planner_gains(ctrl)["radius"]
+    coupled = coupled_radius(ctrl)["radius"]
     if save:
         torch.save(ctrl, f"{save}/pets-{scenario}-seed{seed}-frame{tap}.pt")
     end = onset if onset is not None else frames[-1] + 1
@@ -160,6 +221,7 @@ def runaway_yardstick(scenario: str, seed: int, window: int = 100, store: RunSto
         "runaway_onset": onset, "tap_frame": tap,
         "predicted_unstable_modes": [int(k) + 1 for k in np.flatnonzero(radius >= 1)],
         "max_radius": round(float(radius.max()), 3), "max_radius_mode": int(radius.argmax()) + 1,
+        "coupled_radius": round(coupled, 3),
         "cem_unstable_modes": [int(k) + 1 for k in np.flatnonzero(cem >= 1)],
         "cem_max_radius": round(float(cem.max()), 3), "cem_max_radius_mode": int(cem.argmax()) + 1,
         "growing": [{"mode": int(k) + 1, "radius": round(float(radius[k]), 3), "cem_radius": round(float(cem[k]), 3),
@@ -188,7 +250,7 @@ def main(argv=None):
               f"{'the same' if same else 'DIFFERENT'}); predicted unstable modes (ρ ≥ 1): "
               f"{r['predicted_unstable_modes'] or 'none'}, max ρ {r['max_radius']} (mode {r['max_radius_mode']}); "
               f"with CEM as it runs: {r['cem_unstable_modes'] or 'none'}, max ρ {r['cem_max_radius']} "
-              f"(mode {r['cem_max_radius_mode']})")
+              f"(mode {r['cem_max_radius_mode']}); the optimum with the modes coupled: ρ {r['coupled_radius']}")
         print(f"  {'mode':>4s} {'ρ optimum':>9s} {'ρ CEM':>6s} {'growth/frame':>12s} {'rms ratio':>9s}   (the 5 modes that grew most)")
         for g in r["growing"]:
             print(f"  {g['mode']:4d} {g['radius']:9.3f} {g['cem_radius']:6.3f} {g['growth_per_frame']:12.4f} "
