@@ -18,6 +18,8 @@ def test_modal_growth_recovers_a_known_rate_per_frame():
     assert abs(growth[0] - 1.03) < 0.005
     assert abs(growth[1] - 1.0) < 0.005
     assert ratio[0] > 1.03 ** (300 - 2 * BLOCK) / 3 and 0.3 < ratio[1] < 3
+    growth, _ = modal_growth(1.5 ** np.arange(13)[:, None] * np.ones((1, 2)), window=100)  # a 13-frame runaway
+    assert np.allclose(growth, 1.5)
 
 
 def test_the_replay_is_the_stored_run_and_taps_the_controller(tmp_path):

@@ -171,12 +171,14 @@ def coupled_radius(ctrl, samples: int = 50, amplitude: float = 0.3) -> dict:
 
 def modal_growth(coefficients: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
     """Per mode of ``coefficients`` (T, K), consecutive frames: the growth per frame, exp of
-    the least-squares slope of log(rms of each block of BLOCK frames) over the last
-    ``window`` frames, and the last block's rms over the first block's. Both (K,)."""
-    n = coefficients.shape[0] // BLOCK
-    blocks = np.sqrt(np.mean(coefficients[-n * BLOCK:].reshape(n, BLOCK, -1) ** 2, axis=1))  # (n, K)
-    last = blocks[-max(2, min(n, window // BLOCK)):]
-    t = (np.arange(last.shape[0]) - (last.shape[0] - 1) / 2) * BLOCK
+    the least-squares slope of log(rms of each block of BLOCK frames; of fewer when T < 4
+    BLOCK, down to single frames) over the last ``window`` frames, and the last block's rms
+    over the first block's. Both (K,)."""
+    size = max(1, min(BLOCK, coefficients.shape[0] // 4))
+    n = coefficients.shape[0] // size
+    blocks = np.sqrt(np.mean(coefficients[-n * size:].reshape(n, size, -1) ** 2, axis=1))  # (n, K)
+    last = blocks[-max(2, min(n, window // size)):]
+    t = (np.arange(last.shape[0]) - (last.shape[0] - 1) / 2) * size
     slope = (t[:, None] * np.log(np.maximum(last, 1e-30))).sum(0) / (t ** 2).sum()
     return np.exp(slope), blocks[-1] / np.maximum(blocks[0], 1e-30)
 
