@@ -115,3 +115,9 @@ def test_the_coupled_linearisation_of_the_exact_delay_model():
     with torch.no_grad():
         ctrl.model.conv1.weight.mul_(0.4)
     assert abs(coupled_radius(ctrl, samples=10)["radius"] - np.sqrt(1.5)) < 0.1
+
+
+def test_a_stopped_replay_ends_at_the_tap():
+    spec = RunSpec("mag0", "integrator", "ci", 1, settings={"gain": 0.4}, frames=60)
+    result, ctrl, commands, _ = replay(spec, 20, progress=False, stop=True)
+    assert result is None and commands.size == 0 and ctrl.__class__.__name__ == "Integrator"

@@ -1,4 +1,4 @@
-"""``python -m suite.tools.pets_runaway [--scenario S] [--seeds 0,1,2]``: does the model a PETS
+"""``python -m suite.tools.pets_runaway [--scenario S] [--seeds 0,1,2] [--tap FRAME]``: does the model a PETS
 loop ran on predict whether it runs away, and along which KL modes? (issue 22's yardstick
 for the runaways).
 
@@ -22,6 +22,9 @@ tap frame (below), and every command from then on.
 The tap is the first frame after learning, or, for a loop lost while learning, the first
 frame of the episode it was lost in (the model it ran on).
 
+``--tap FRAME``: the predictions alone for the model a run holds at FRAME (e.g. 200, each
+seed's first model), the replay stopped there.
+
 The yardstick holds when the runs with a mode of ρ ≥ 1 are the runs that run away, and the
 modes that grow are the ones predicted unstable, at about their ρ.
 """
@@ -38,15 +41,19 @@ from suite.store import RunSpec, RunStore
 
 from .pets_probe import linearised_planner
 
-__all__ = ["replay", "planner_gains", "coupled_radius", "modal_growth", "runaway_onset", "runaway_yardstick"]
+__all__ = ["replay", "planner_gains", "coupled_radius", "modal_growth", "runaway_onset", "model_at", "runaway_yardstick"]
 
 BLOCK = 10  # frames per rms block of the measured growth
 
 
-def replay(spec: RunSpec, tap_frame: int, progress: bool = True):
+class _Tapped(Exception):
+    """Ends a replay once the controller is tapped (``replay(..., stop=True)``)."""
+
+
+def replay(spec: RunSpec, tap_frame: int, progress: bool = True, stop: bool = False):
     """Recompute ``spec`` as the store does, tapping its controller: (RunResult, the controller
     as it is when handed frame ``tap_frame`` (a deep copy), commands (n, n_act) m of frames
-    ``tap_frame`` on, their frames (n,))."""
+    ``tap_frame`` on, their frames (n,)). ``stop``: end at the tap (RunResult None, no commands)."""
     from suite.runner import run
     from suite.threads import fixed_threads
     from suite.tuning import resolve_settings
@@ -57,6 +64,8 @@ def replay(spec: RunSpec, tap_frame: int, progress: bool = True):
     def tapped(self, obs):
         if obs.frame == tap_frame:
             taps["controller"] = copy.deepcopy(self)
+            if stop:
+                raise _Tapped
         v = act(self, obs)
         if obs.frame >= tap_frame:
             taps["commands"].append(v[0].detach().double().cpu().numpy())
@@ -69,6 +78,8 @@ def replay(spec: RunSpec, tap_frame: int, progress: bool = True):
             settings = resolve_settings(scenario, spec.controller, dict(spec.settings), spec.device)
             result = run(scenario, spec.controller, seed=spec.seed, frames=spec.frames, settings=settings,
                          device=spec.device, progress=progress)
+    except _Tapped:
+        result = None
     finally:
         cls.act = act
     return result, taps.get("controller"), np.array(taps["commands"]), np.array(taps["frames"])
@@ -191,6 +202,21 @@ def runaway_onset(residual_rms: np.ndarray, open_loop_rms: np.ndarray) -> int | 
     return int(over[0]) if over.size else None
 
 
+def model_at(scenario: str, seed: int, frame: int, progress: bool = True, save: str | None = None) -> dict:
+    """The predictions alone for the model a ``ci`` PETS run holds at ``frame`` (the replay
+    stops there): per-mode radii of the optimum and of CEM, and the coupled optimum's."""
+    _, ctrl, _, _ = replay(RunSpec(scenario, "pets", "ci", seed), frame, progress, stop=True)
+    if save:
+        torch.save(ctrl, f"{save}/pets-{scenario}-seed{seed}-frame{frame}.pt")
+    radius, cem = linearised_planner(ctrl)["radius"], planner_gains(ctrl)["radius"]
+    return {"scenario": scenario, "seed": seed, "tap_frame": frame,
+            "predicted_unstable_modes": [int(k) + 1 for k in np.flatnonzero(radius >= 1)],
+            "max_radius": round(float(radius.max()), 3), "max_radius_mode": int(radius.argmax()) + 1,
+            "coupled_radius": round(coupled_radius(ctrl)["radius"], 3),
+            "cem_unstable_modes": [int(k) + 1 for k in np.flatnonzero(cem >= 1)],
+            "cem_max_radius": round(float(cem.max()), 3), "cem_max_radius_mode": int(cem.argmax()) + 1}
+
+
 def runaway_yardstick(scenario: str, seed: int, window: int = 100, store: RunStore | None = None,
                       progress: bool = True, save: str | None = None) -> dict:
     """One seed's prediction against its run (``ci`` PETS). The tap is the model the loop ran
@@ -239,8 +265,17 @@ def main(argv=None):
     p.add_argument("--window", type=int, default=100, help="frames before the runaway of the measured growth fit")
     p.add_argument("--json", action="store_true")
     p.add_argument("--save", metavar="DIR", help="also save the tapped controller there (torch.save)")
+    p.add_argument("--tap", type=int, metavar="FRAME", help="only the predictions, for the model held at FRAME")
     args = p.parse_args(argv)
     for seed in (int(x) for x in args.seeds.split(",")):
+        if args.tap is not None:
+            r = model_at(args.scenario, seed, args.tap, save=args.save)
+            print(json.dumps(r) if args.json else
+                  f"{args.scenario} seed {seed}, the model of frame {args.tap}: unstable modes (ρ ≥ 1) "
+                  f"{r['predicted_unstable_modes'] or 'none'}, max ρ {r['max_radius']} (mode {r['max_radius_mode']}); "
+                  f"CEM: {r['cem_unstable_modes'] or 'none'}, max ρ {r['cem_max_radius']} "
+                  f"(mode {r['cem_max_radius_mode']}); coupled optimum ρ {r['coupled_radius']}")
+            continue
         r = runaway_yardstick(args.scenario, seed, args.window, save=args.save)
         if args.json:
             print(json.dumps(r))
