@@ -50,3 +50,18 @@ def heldout_nll(model, x, y):
     with torch.no_grad():
         mean, logvar = model(x.unsqueeze(1).expand(-1, model.members, -1, -1, -1))
         return float(gaussian_nll(mean, logvar, y.unsqueeze(1), GRID.mask)), mean, logvar
+
+
+def pets_on_the_exact_model(frames: int = 100) -> PETS:
+    """``reset_pets({})`` after ``frames`` exploring frames of a ci mag0 plant (seed 0), its
+    model the exact delay physics (``pets_probe.exact_delay_model``)."""
+    from controllers.base import Observation
+    from suite.plant import Plant
+    from suite.tools.pets_probe import exact_delay_model
+    ctrl = reset_pets({})
+    plant = Plant(load_scenario("mag0", "ci").plant, seed=0)
+    for t in range(frames):
+        plant.apply(ctrl.act(Observation(t, plant.measure())))
+        plant.step()
+    ctrl.model = exact_delay_model(ctrl)
+    return ctrl

@@ -5,9 +5,6 @@ import numpy as np
 import pytest
 import torch
 
-from scenarios import load_scenario
-from suite.calibration import calibrate
-
 
 def test_the_reward_is_quadratic_for_small_dm_errors_and_not_monotone_for_large_ones():
     """−‖C·w‖² for a static control-space DM error of rms a (no turbulence): −n_act·a² within
@@ -59,20 +56,9 @@ def test_the_linearised_planner_of_the_exact_delay_model(response, radius):
     """The exact model r̂_{t+1} − r_t = g·a_{t−1} linearises to one-step and rollout gains g
     on every KL mode; g = 1 gives a deadbeat loop (radius 0), g = 0.4 makes the planner
     over-correct by 1/g: poles at |1 − 1/g|^½ = √1.5, a runaway."""
-    from controllers.base import Observation
-    from suite.settings import controller_settings
-    from controllers.pets.controller import PETS
-    from suite.tools.pets_probe import exact_delay_model, linearised_planner
-    from suite.plant import Plant
-    s = load_scenario("mag0", "ci")
-    ctrl = PETS()
-    ctrl.reset(calibrate(s), torch.Generator().manual_seed(0),
-               controller_settings(PETS, s.controllers.get("pets", {}), {"integrator_gain": 0.5}))
-    plant = Plant(s.plant, seed=0)
-    for t in range(100):
-        plant.apply(ctrl.act(Observation(t, plant.measure())))
-        plant.step()
-    ctrl.model = exact_delay_model(ctrl)
+    from suite.tools.pets_probe import linearised_planner
+    from tests._pets import pets_on_the_exact_model
+    ctrl = pets_on_the_exact_model()
     with torch.no_grad():
         ctrl.model.conv1.weight.mul_(response)
     lin = linearised_planner(ctrl, samples=10)

@@ -54,24 +54,11 @@ def test_the_planner_linearised_from_perturbations_is_the_closed_form_law():
     KL mode; with the model's response at g = 0.4 the planner over-corrects by 1/g and every
     mode runs away (radius √1.5), as ``pets_probe``'s linearisation says."""
     import torch
-    from controllers.base import Observation
-    from controllers.pets.controller import PETS
     from controllers.pets.optimal import OptimalPlanner
-    from scenarios import load_scenario
-    from suite.calibration import calibrate
-    from suite.plant import Plant
-    from suite.settings import controller_settings
-    from suite.tools.pets_probe import exact_delay_model, linearised_planner
+    from suite.tools.pets_probe import linearised_planner
     from suite.tools.pets_runaway import planner_gains
-    s = load_scenario("mag0", "ci")
-    ctrl = PETS()
-    ctrl.reset(calibrate(s), torch.Generator().manual_seed(0),
-               controller_settings(PETS, s.controllers.get("pets", {}), {"integrator_gain": 0.5}))
-    plant = Plant(s.plant, seed=0)
-    for t in range(100):
-        plant.apply(ctrl.act(Observation(t, plant.measure())))
-        plant.step()
-    ctrl.model = exact_delay_model(ctrl)
+    from tests._pets import pets_on_the_exact_model
+    ctrl = pets_on_the_exact_model()
     _, _, sc = ctrl._dataset(ctrl.scales)
     basis = ctrl.calibration.tensor("kl_basis", ctrl.device, torch.float64)
 
@@ -94,18 +81,9 @@ def test_the_coupled_linearisation_of_the_exact_delay_model():
     """The exact model gives the deadbeat law a_t = −(r_t + a_{t−1}) on the coupled modes as
     well (radius ~0); its response at 0.4 over-corrects every mode (radius √1.5)."""
     import torch
-    from suite.tools.pets_probe import exact_delay_model
     from suite.tools.pets_runaway import coupled_radius
-    from tests._pets import reset_pets
-    from controllers.base import Observation
-    from suite.plant import Plant
-    from scenarios import load_scenario
-    ctrl = reset_pets({})
-    plant = Plant(load_scenario("mag0", "ci").plant, seed=0)
-    for t in range(100):
-        plant.apply(ctrl.act(Observation(t, plant.measure())))
-        plant.step()
-    ctrl.model = exact_delay_model(ctrl)
+    from tests._pets import pets_on_the_exact_model
+    ctrl = pets_on_the_exact_model()
     fit = coupled_radius(ctrl, samples=10)
     k = fit["law"].shape[0]
     law = np.zeros((k, 8 * k))

@@ -97,20 +97,9 @@ def linearised_planner(ctrl: PETS, samples: int = 50, amplitude: float = 0.3) ->
     basis = ctrl.calibration.tensor("kl_basis", ctrl.device, ctrl.dtype)
     dx = ctrl.grid.to_image(basis.T)  # (n_modes, H, W)
     dx = amplitude * dx / dx.pow(2).mean((-2, -1), keepdim=True).sqrt()
-    e, base = ctrl.model.members, x[:samples].clone()
+    base = x[:samples].clone()
     base[:, 8] = 0  # a_t = 0: the planner's starting point is not needed for a linearisation
-
-    def step(inp):  # (N, 9, H, W) → r̂_{t+1} − r_t per member (N, E, H, W)
-        return ctrl.model(inp.unsqueeze(1).expand(-1, e, -1, -1, -1))[0]
-
-    def rollout(inp):  # (r̂_{t+1}, r̂_{t+2}) member means, normalised; the action channel holds a_t
-        r1 = inp[:, 4:5] + step(inp)
-        r2 = []
-        for m in range(e):
-            nxt = torch.cat([inp[:, :1] + inp[:, 8:9] * sc.action / sc.command, inp[:, 8:9], inp[:, 1:3],
-                             r1[:, m:m + 1], inp[:, 4:7], torch.zeros_like(inp[:, :1])], 1)
-            r2.append(r1[:, m] + step(nxt)[:, m])
-        return r1.mean(1), torch.stack(r2, 1).mean(1)
+    rollout = lambda inp: mean_rollout(ctrl, sc, inp)
 
     unit = [sc.command] + [sc.action] * 3 + [sc.residual] * 4 + [sc.action]  # per input channel
     n_modes = dx.shape[0]
@@ -128,6 +117,21 @@ def linearised_planner(ctrl: PETS, samples: int = 50, amplitude: float = 0.3) ->
     gain = -(h1[:, None] * d[0, :, :8] + h2[:, None] * d[1, :, :8]) / (h1 ** 2 + h2 ** 2)[:, None]
     radius = np.array([_closed_loop_radius(g) for g in gain])
     return {"one_step": d[0, :, 1], "rollout": h2, "radius": radius}
+
+
+def mean_rollout(ctrl: PETS, sc, inp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The two-step rollout the planner scores, member means: (r̂_{t+1}, r̂_{t+2}) (N, H, W),
+    normalised, from inputs (N, 9, H, W) whose action channel holds a_t (v_t = v_{t−1} + a_t
+    and r̂_{t+1} fed back, a_{t+1} = 0)."""
+    e = ctrl.model.members
+    step = lambda x: ctrl.model(x.unsqueeze(1).expand(-1, e, -1, -1, -1))[0]  # r̂_{t+1} − r_t per member
+    r1 = inp[:, 4:5] + step(inp)
+    r2 = []
+    for m in range(e):
+        nxt = torch.cat([inp[:, :1] + inp[:, 8:9] * sc.action / sc.command, inp[:, 8:9], inp[:, 1:3],
+                         r1[:, m:m + 1], inp[:, 4:7], torch.zeros_like(inp[:, :1])], 1)
+        r2.append(r1[:, m] + step(nxt)[:, m])
+    return r1.mean(1), torch.stack(r2, 1).mean(1)
 
 
 def _closed_loop_radius(k: np.ndarray) -> float:

@@ -39,7 +39,7 @@ import torch
 from controllers.base import get_controller
 from suite.store import RunSpec, RunStore
 
-from .pets_probe import linearised_planner
+from .pets_probe import linearised_planner, mean_rollout
 
 __all__ = ["replay", "planner_gains", "coupled_radius", "modal_growth", "runaway_onset", "model_at", "runaway_yardstick"]
 
@@ -138,19 +138,9 @@ def coupled_radius(ctrl, samples: int = 50, amplitude: float = 0.3) -> dict:
     size = float(img.pow(2).sum((-2, -1)).div(ctrl.grid.mask.sum()).sqrt().mean())
     units = [sc.command] + [sc.action] * 3 + [sc.residual] * 4 + [sc.action]
     pinv = torch.linalg.pinv(basis)  # (K, n_act)
-    e = ctrl.model.members
-
-    def step(inp):
-        return ctrl.model(inp.unsqueeze(1).expand(-1, e, -1, -1, -1))[0]
 
     def rollout(inp):  # (2, K) KL coefficients of the member-mean r̂_{t+1}, r̂_{t+2}, m, mean over samples
-        r1 = inp[:, 4:5] + step(inp)
-        r2 = []
-        for m in range(e):
-            nxt = torch.cat([inp[:, :1] + inp[:, 8:9] * sc.action / sc.command, inp[:, 8:9], inp[:, 1:3],
-                             r1[:, m:m + 1], inp[:, 4:7], torch.zeros_like(inp[:, :1])], 1)
-            r2.append(r1[:, m] + step(nxt)[:, m])
-        out = torch.stack([r1.mean(1), torch.stack(r2, 1).mean(1)])  # (2, S, H, W) normalised
+        out = torch.stack(mean_rollout(ctrl, sc, inp))  # (2, S, H, W) normalised
         return (ctrl.grid.to_vector(out).double() * sc.residual @ pinv.T).mean(1)
 
     jac = np.zeros((2, k_modes, 9, k_modes))  # ∂(r̂_{t+1}, r̂_{t+2}) coefficients / ∂ input coefficients
