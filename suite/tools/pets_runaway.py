@@ -9,7 +9,8 @@ replay gives the stored Strehl and runaway frame), with two taps: the controller
 tap frame (below), and every command from then on.
 
 - Predicted: that controller's model and horizon-2 planner linearised along every KL mode,
-  twice: the model's optimum (``pets_probe.linearised_planner``) and CEM as it runs, fitted
+  twice: the model's optimum (``pets_probe.linearised_planner``, around the window's oldest
+  50 states, that function's convention) and CEM as it runs (around its last states), fitted
   to random two-sided perturbations of logged states (:func:`planner_gains`): the spectral
   radius ρ of the loop each mode makes with the plant; ρ ≥ 1 runs away, by a factor ρ per
   frame.
@@ -39,7 +40,7 @@ import torch
 from controllers.base import get_controller
 from suite.store import RunSpec, RunStore
 
-from .pets_probe import linearised_planner, mean_rollout
+from .pets_probe import _closed_loop_radius, linearised_planner, mean_rollout
 
 __all__ = ["replay", "planner_gains", "coupled_radius", "modal_growth", "runaway_onset", "model_at", "runaway_yardstick"]
 
@@ -96,7 +97,6 @@ def planner_gains(ctrl, planner=None, pairs: int = 100, amplitude: float = 0.03,
     None: the controller's CEM with its initial-mean rule (``previous``: a_{t−1} of the
     state; else 0). {"gain": (K, 8), "radius": (K,)}."""
     from controllers.pets.planner import plan
-    from .pets_probe import _closed_loop_radius
     x, _, sc = ctrl._dataset(ctrl.scales)
     base = x[-min(pairs, x.shape[0]):, :8]
     n, dtype = base.shape[0], base.dtype
@@ -192,19 +192,25 @@ def runaway_onset(residual_rms: np.ndarray, open_loop_rms: np.ndarray) -> int | 
     return int(over[0]) if over.size else None
 
 
+def _predictions(ctrl, name: str, save: str | None) -> tuple[dict, np.ndarray, np.ndarray]:
+    """The three linearisations of a tapped controller: (summary fields, per-mode radii of the
+    optimum (K,), of CEM (K,)); ``save``: also ``torch.save`` it as DIR/``name``.pt."""
+    if save:
+        torch.save(ctrl, f"{save}/{name}.pt")
+    radius, cem = linearised_planner(ctrl)["radius"], planner_gains(ctrl)["radius"]
+    unstable = lambda r: [int(k) + 1 for k in np.flatnonzero(r >= 1)]  # KL mode numbers from 1
+    return ({"predicted_unstable_modes": unstable(radius), "max_radius": round(float(radius.max()), 3),
+             "max_radius_mode": int(radius.argmax()) + 1, "coupled_radius": round(coupled_radius(ctrl)["radius"], 3),
+             "cem_unstable_modes": unstable(cem), "cem_max_radius": round(float(cem.max()), 3),
+             "cem_max_radius_mode": int(cem.argmax()) + 1}, radius, cem)
+
+
 def model_at(scenario: str, seed: int, frame: int, progress: bool = True, save: str | None = None) -> dict:
     """The predictions alone for the model a ``ci`` PETS run holds at ``frame`` (the replay
     stops there): per-mode radii of the optimum and of CEM, and the coupled optimum's."""
     _, ctrl, _, _ = replay(RunSpec(scenario, "pets", "ci", seed), frame, progress, stop=True)
-    if save:
-        torch.save(ctrl, f"{save}/pets-{scenario}-seed{seed}-frame{frame}.pt")
-    radius, cem = linearised_planner(ctrl)["radius"], planner_gains(ctrl)["radius"]
-    return {"scenario": scenario, "seed": seed, "tap_frame": frame,
-            "predicted_unstable_modes": [int(k) + 1 for k in np.flatnonzero(radius >= 1)],
-            "max_radius": round(float(radius.max()), 3), "max_radius_mode": int(radius.argmax()) + 1,
-            "coupled_radius": round(coupled_radius(ctrl)["radius"], 3),
-            "cem_unstable_modes": [int(k) + 1 for k in np.flatnonzero(cem >= 1)],
-            "cem_max_radius": round(float(cem.max()), 3), "cem_max_radius_mode": int(cem.argmax()) + 1}
+    fields, _, _ = _predictions(ctrl, f"pets-{scenario}-seed{seed}-frame{frame}", save)
+    return {"scenario": scenario, "seed": seed, "tap_frame": frame, **fields}
 
 
 def runaway_yardstick(scenario: str, seed: int, window: int = 100, store: RunStore | None = None,
@@ -222,11 +228,7 @@ def runaway_yardstick(scenario: str, seed: int, window: int = 100, store: RunSto
     tap = learn if onset is None or onset >= learn else onset // proto.episode_frames * proto.episode_frames
     result, ctrl, commands, frames = replay(spec, tap, progress)
     s = result.summary
-    radius = linearised_planner(ctrl)["radius"]
-    cem = planner_gains(ctrl)["radius"]
-    coupled = coupled_radius(ctrl)["radius"]
-    if save:
-        torch.save(ctrl, f"{save}/pets-{scenario}-seed{seed}-frame{tap}.pt")
+    fields, radius, cem = _predictions(ctrl, f"pets-{scenario}-seed{seed}-frame{tap}", save)
     end = onset if onset is not None else frames[-1] + 1
     keep = (frames < end) & np.isfinite(commands).all(1)
     basis = ctrl.calibration.tensor("kl_basis", "cpu", torch.float64).numpy()
@@ -236,12 +238,7 @@ def runaway_yardstick(scenario: str, seed: int, window: int = 100, store: RunSto
     return {
         "scenario": scenario, "seed": seed, "strehl_h": s["strehl_h"], "unstable_frame": s["unstable_frame"],
         "stored_strehl_h": stored.summary["strehl_h"], "stored_unstable_frame": stored.summary["unstable_frame"],
-        "runaway_onset": onset, "tap_frame": tap,
-        "predicted_unstable_modes": [int(k) + 1 for k in np.flatnonzero(radius >= 1)],
-        "max_radius": round(float(radius.max()), 3), "max_radius_mode": int(radius.argmax()) + 1,
-        "coupled_radius": round(coupled, 3),
-        "cem_unstable_modes": [int(k) + 1 for k in np.flatnonzero(cem >= 1)],
-        "cem_max_radius": round(float(cem.max()), 3), "cem_max_radius_mode": int(cem.argmax()) + 1,
+        "runaway_onset": onset, "tap_frame": tap, **fields,
         "growing": [{"mode": int(k) + 1, "radius": round(float(radius[k]), 3), "cem_radius": round(float(cem[k]), 3),
                      "growth_per_frame": round(float(growth[k]), 4), "amplitude_ratio": round(float(ratio[k]), 2)}
                     for k in top],
