@@ -27,9 +27,9 @@ $(VENV)/.installed: pyproject.toml requirements.lock
 
 setup: $(VENV)/.installed
 
-# the lock file from what .venv holds (after `make clean setup LOCK=/dev/null` for the newest versions)
+# the lock file from what .venv holds, name==version only (pip freeze would write a local wheel's file:// path) (after `make clean setup LOCK=/dev/null` for the newest versions)
 lock: setup
-	$(PY) -m pip freeze --exclude-editable | grep -v '^torch==' | sed '1i # Exact versions of every package `make setup` installs beside $(TORCH) (pip constraints); make lock' > requirements.lock
+	$(PY) -m pip list --format=freeze --exclude-editable | grep -v '^torch==' | sed '1i # Exact versions of every package `make setup` installs beside $(TORCH) (pip constraints); make lock' > requirements.lock
 
 demo: setup
 	$(VENV)/bin/aobench demo $(SCENARIO) --profile $(PROFILE)

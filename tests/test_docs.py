@@ -70,3 +70,14 @@ def test_every_aobench_command_line_in_the_docs_parses(doc):
             parser.parse_args(words[1:])
         except SystemExit:
             pytest.fail(f"{doc}: `{line}` does not parse with aobench's argument parser")
+
+
+def test_the_lock_file_pins_versions_a_fresh_machine_can_fetch():
+    """requirements.lock holds name==version lines only: a ``name @ file://…`` line (what
+    ``pip freeze`` writes for a package installed from a local wheel) fails `make setup`
+    on every other machine."""
+    lock = (Path(__file__).resolve().parent.parent / "requirements.lock").read_text()
+    pins = [ln for ln in lock.splitlines() if ln.strip() and not ln.startswith("#")]
+    assert pins, "requirements.lock is empty"
+    bad = [ln for ln in pins if not re.fullmatch(r"[A-Za-z0-9_.\-]+==[A-Za-z0-9_.+!\-]+", ln.strip())]
+    assert not bad, f"requirements.lock: not name==version: {bad}"
