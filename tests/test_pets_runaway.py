@@ -99,3 +99,18 @@ def test_a_stopped_replay_ends_at_the_tap():
     spec = RunSpec("mag0", "integrator", "ci", 1, settings={"gain": 0.4}, frames=60)
     result, ctrl, commands, _ = replay(spec, 20, progress=False, stop=True)
     assert result is None and commands.size == 0 and ctrl.__class__.__name__ == "Integrator"
+
+
+def test_the_loop_radius_with_a_plant_response_other_than_the_calibration():
+    """The deadbeat law a_t = −(r_t + a_{t−1}) against a plant of response g on every mode,
+    r_{t+1} = r_t + g·a_{t−1}: the characteristic polynomial is z² = 1 − g, so the radius is
+    √|1 − g| (0.6 → √0.4; 2.5 → √1.5, unstable); a response that differs on one mode only
+    moves that mode's pair of roots."""
+    from suite.tools.pets_runaway import loop_radius
+    k = 3
+    law = np.zeros((k, 8 * k))
+    law[:, k:2 * k] = law[:, 4 * k:5 * k] = -np.eye(k)
+    assert loop_radius(law) < 1e-3  # roots at 0 (a 5-fold one is exact here: no perturbation)
+    assert abs(loop_radius(law, 0.6 * np.eye(k)) - np.sqrt(0.4)) < 1e-6
+    assert abs(loop_radius(law, 2.5 * np.eye(k)) - np.sqrt(1.5)) < 1e-6
+    assert abs(loop_radius(law, np.diag([1.0, 1.0, 1.9])) - np.sqrt(0.9)) < 1e-6

@@ -24,7 +24,10 @@ The tap is the first frame after learning, or, for a loop lost while learning, t
 frame of the episode it was lost in (the model it ran on).
 
 ``--tap FRAME``: the predictions alone for the model a run holds at FRAME (e.g. 200, each
-seed's first model), the replay stopped there.
+seed's first model), the replay stopped there. ``--plant-response``: with it, the coupled
+optimum's loop also with the plant's measured response G (``suite.tools.wfs_response``:
+the noisy WFS around an integrator's closed-loop residual) in place of the calibration's
+G = 1 (:func:`loop_radius`).
 
 The yardstick holds when the runs with a mode of ρ ≥ 1 are the runs that run away, and the
 modes that grow are the ones predicted unstable, at about their ρ.
@@ -42,7 +45,7 @@ from suite.store import RunSpec, RunStore
 
 from .pets_probe import _closed_loop_radius, linearised_planner, mean_rollout
 
-__all__ = ["replay", "planner_gains", "coupled_radius", "modal_growth", "runaway_onset", "model_at", "runaway_yardstick"]
+__all__ = ["replay", "planner_gains", "coupled_radius", "loop_radius", "modal_growth", "runaway_onset", "model_at", "runaway_yardstick"]
 
 BLOCK = 10  # frames per rms block of the measured growth
 
@@ -127,7 +130,8 @@ def coupled_radius(ctrl, samples: int = 50, amplitude: float = 0.3) -> dict:
     differences around the window's last ``samples`` states (averaged), give the optimal
     law a_t = −(Σ_h H_hᵀH_h)⁺ Σ_h H_hᵀ G_h s_t (H_h: the action's, G_h: the state's columns),
     and the loop it makes with the plant r_t = v_{t−2} (no turbulence) is the 5K-state
-    companion form of v_t = v_{t−1} + a_t; {"radius": its spectral radius, "law": (K, 8K)}.
+    companion form of v_t = v_{t−1} + a_t (:func:`loop_radius`); {"radius": its spectral
+    radius, "law": (K, 8K)}.
     ``pets_probe.linearised_planner`` is the same with every mode on its own."""
     x, _, sc = ctrl._dataset(ctrl.scales)
     base = x[-min(samples, x.shape[0]):].clone()
@@ -155,19 +159,30 @@ def coupled_radius(ctrl, samples: int = 50, amplitude: float = 0.3) -> dict:
     h = jac[:, :, 8]  # (2, K, K)
     g = jac[:, :, :8].reshape(2, k_modes, 8 * k_modes)
     law = -np.linalg.pinv(sum(h[i].T @ h[i] for i in range(2))) @ sum(h[i].T @ g[i] for i in range(2))
-    # s_t in terms of X_t = (v_{t−1}, …, v_{t−5}): v_{t−1}; a_{t−i} = v_{t−i} − v_{t−i−1}; r_{t−i} = v_{t−i−2}
+    return {"radius": loop_radius(law), "law": law}
+
+
+def loop_radius(law: np.ndarray, plant: np.ndarray | None = None) -> float:
+    """Spectral radius of the loop a law a_t = law · s_t (K, 8K) makes with the plant
+    r_t = G·v_{t−2} (no turbulence) in KL coefficients, G (K, K) the residual's response to
+    the command (``plant``; None: the calibration's G = 1). s_t = (v_{t−1}, a_{t−1}, a_{t−2},
+    a_{t−3}, r_t … r_{t−3}) in terms of X_t = (v_{t−1}, …, v_{t−5}): a_{t−i} = v_{t−i} −
+    v_{t−i−1}, r_{t−i} = G·v_{t−i−2}; v_t = v_{t−1} + a_t, a 5K-state companion form."""
+    k_modes = law.shape[0]
     eye = np.eye(k_modes)
-    pick = np.zeros((8, 5))
+    g = eye if plant is None else np.asarray(plant, dtype=float)
+    pick = np.zeros((4, 5))  # the command and the increments
     pick[0, 0] = 1
     for i in (1, 2, 3):
         pick[i, i - 1], pick[i, i] = 1, -1
+    shift = np.zeros((4, 5))  # r_{t−i} = G·v_{t−i−2}
     for i in range(4):
-        pick[4 + i, 1 + i] = 1
-    s_of_x = np.kron(pick, eye)  # (8K, 5K)
+        shift[i, 1 + i] = 1
+    s_of_x = np.vstack([np.kron(pick, eye), np.kron(shift, g)])  # (8K, 5K)
     companion = np.zeros((5 * k_modes, 5 * k_modes))
     companion[:k_modes] = np.kron(np.eye(1, 5), eye) + law @ s_of_x
     companion[k_modes:, :-k_modes] = np.eye(4 * k_modes)
-    return {"radius": float(np.abs(np.linalg.eigvals(companion)).max()), "law": law}
+    return float(np.abs(np.linalg.eigvals(companion)).max())
 
 
 def modal_growth(coefficients: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
@@ -192,24 +207,32 @@ def runaway_onset(residual_rms: np.ndarray, open_loop_rms: np.ndarray) -> int | 
     return int(over[0]) if over.size else None
 
 
-def _predictions(ctrl, name: str, save: str | None) -> tuple[dict, np.ndarray, np.ndarray]:
+def _predictions(ctrl, name: str, save: str | None, plant: np.ndarray | None = None) -> tuple[dict, np.ndarray, np.ndarray]:
     """The three linearisations of a tapped controller: (summary fields, per-mode radii of the
-    optimum (K,), of CEM (K,)); ``save``: also ``torch.save`` it as DIR/``name``.pt."""
+    optimum (K,), of CEM (K,)); ``save``: also ``torch.save`` it as DIR/``name``.pt.
+    ``plant``: a measured response G (K, K) (``wfs_response``), the coupled optimum's loop
+    with it as well (``coupled_radius_wfs``)."""
     if save:
         torch.save(ctrl, f"{save}/{name}.pt")
     radius, cem = linearised_planner(ctrl)["radius"], planner_gains(ctrl)["radius"]
+    coupled = coupled_radius(ctrl)
     unstable = lambda r: [int(k) + 1 for k in np.flatnonzero(r >= 1)]  # KL mode numbers from 1
-    return ({"predicted_unstable_modes": unstable(radius), "max_radius": round(float(radius.max()), 3),
-             "max_radius_mode": int(radius.argmax()) + 1, "coupled_radius": round(coupled_radius(ctrl)["radius"], 3),
-             "cem_unstable_modes": unstable(cem), "cem_max_radius": round(float(cem.max()), 3),
-             "cem_max_radius_mode": int(cem.argmax()) + 1}, radius, cem)
+    fields = {"predicted_unstable_modes": unstable(radius), "max_radius": round(float(radius.max()), 3),
+              "max_radius_mode": int(radius.argmax()) + 1, "coupled_radius": round(coupled["radius"], 3),
+              "cem_unstable_modes": unstable(cem), "cem_max_radius": round(float(cem.max()), 3),
+              "cem_max_radius_mode": int(cem.argmax()) + 1}
+    if plant is not None:
+        fields["coupled_radius_wfs"] = round(loop_radius(coupled["law"], plant), 3)
+    return fields, radius, cem
 
 
-def model_at(scenario: str, seed: int, frame: int, progress: bool = True, save: str | None = None) -> dict:
+def model_at(scenario: str, seed: int, frame: int, progress: bool = True, save: str | None = None,
+             plant: np.ndarray | None = None) -> dict:
     """The predictions alone for the model a ``ci`` PETS run holds at ``frame`` (the replay
-    stops there): per-mode radii of the optimum and of CEM, and the coupled optimum's."""
+    stops there): per-mode radii of the optimum and of CEM, and the coupled optimum's (with
+    ``plant``, a measured G, also with it)."""
     _, ctrl, _, _ = replay(RunSpec(scenario, "pets", "ci", seed), frame, progress, stop=True)
-    fields, _, _ = _predictions(ctrl, f"pets-{scenario}-seed{seed}-frame{frame}", save)
+    fields, _, _ = _predictions(ctrl, f"pets-{scenario}-seed{seed}-frame{frame}", save, plant)
     return {"scenario": scenario, "seed": seed, "tap_frame": frame, **fields}
 
 
@@ -253,15 +276,23 @@ def main(argv=None):
     p.add_argument("--json", action="store_true")
     p.add_argument("--save", metavar="DIR", help="also save the tapped controller there (torch.save)")
     p.add_argument("--tap", type=int, metavar="FRAME", help="only the predictions, for the model held at FRAME")
+    p.add_argument("--plant-response", action="store_true",
+                   help="with --tap: also the coupled optimum's loop with the WFS's measured response G "
+                        "(suite.tools.wfs_response, around an integrator's residual, with noise)")
     args = p.parse_args(argv)
     for seed in (int(x) for x in args.seeds.split(",")):
         if args.tap is not None:
-            r = model_at(args.scenario, seed, args.tap, save=args.save)
+            plant = None
+            if args.plant_response:
+                from .wfs_response import wfs_response
+                plant = wfs_response(args.scenario, "ci", seed)["G"]
+            r = model_at(args.scenario, seed, args.tap, save=args.save, plant=plant)
             print(json.dumps(r) if args.json else
                   f"{args.scenario} seed {seed}, the model of frame {args.tap}: unstable modes (ρ ≥ 1) "
                   f"{r['predicted_unstable_modes'] or 'none'}, max ρ {r['max_radius']} (mode {r['max_radius_mode']}); "
                   f"CEM: {r['cem_unstable_modes'] or 'none'}, max ρ {r['cem_max_radius']} "
-                  f"(mode {r['cem_max_radius_mode']}); coupled optimum ρ {r['coupled_radius']}")
+                  f"(mode {r['cem_max_radius_mode']}); coupled optimum ρ {r['coupled_radius']}"
+                  + (f", with the WFS's measured response {r['coupled_radius_wfs']}" if plant is not None else ""))
             continue
         r = runaway_yardstick(args.scenario, seed, args.window, save=args.save)
         if args.json:
