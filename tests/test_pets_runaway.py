@@ -114,3 +114,4 @@ def test_the_loop_radius_with_a_plant_response_other_than_the_calibration():
     assert abs(loop_radius(law, 0.6 * np.eye(k)) - np.sqrt(0.4)) < 1e-6
     assert abs(loop_radius(law, 2.5 * np.eye(k)) - np.sqrt(1.5)) < 1e-6
     assert abs(loop_radius(law, np.diag([1.0, 1.0, 1.9])) - np.sqrt(0.9)) < 1e-6
+    assert abs(loop_radius(law, np.zeros((k, k))) - 1) < 1e-6  # nothing seen: a_t = −a_{t−1}, z² = 1

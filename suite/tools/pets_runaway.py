@@ -27,7 +27,9 @@ frame of the episode it was lost in (the model it ran on).
 seed's first model), the replay stopped there. ``--plant-response``: with it, the coupled
 optimum's loop also with the plant's measured response G (``suite.tools.wfs_response``:
 the noisy WFS around an integrator's closed-loop residual) in place of the calibration's
-G = 1 (:func:`loop_radius`).
+G = 1 (:func:`loop_radius`). ``--set controller.KEY=VALUE``: with it, the replayed run's PETS
+settings (e.g. more first-episode exploration, ``controller.explore_std_m=2e-7``). Every
+tap also gives the law's loop with no plant response, its own recursion on past commands.
 
 The yardstick holds when the runs with a mode of ρ ≥ 1 are the runs that run away, and the
 modes that grow are the ones predicted unstable, at about their ρ.
@@ -41,6 +43,7 @@ import numpy as np
 import torch
 
 from controllers.base import get_controller
+from scenarios import parse_override
 from suite.store import RunSpec, RunStore
 
 from .pets_probe import _closed_loop_radius, linearised_planner, mean_rollout
@@ -210,6 +213,9 @@ def runaway_onset(residual_rms: np.ndarray, open_loop_rms: np.ndarray) -> int | 
 def _predictions(ctrl, name: str, save: str | None, plant: np.ndarray | None = None) -> tuple[dict, np.ndarray, np.ndarray]:
     """The three linearisations of a tapped controller: (summary fields, per-mode radii of the
     optimum (K,), of CEM (K,)); ``save``: also ``torch.save`` it as DIR/``name``.pt.
+    ``coupled_radius_alone``: the coupled law's loop with the plant's response set to 0, its
+    own recursion on past commands (the exact model's deadbeat law gives 1: with nothing
+    seen it neither grows nor decays).
     ``plant``: a measured response G (K, K) (``wfs_response``), the coupled optimum's loop
     with it as well (``coupled_radius_wfs``)."""
     if save:
@@ -220,18 +226,20 @@ def _predictions(ctrl, name: str, save: str | None, plant: np.ndarray | None = N
     fields = {"predicted_unstable_modes": unstable(radius), "max_radius": round(float(radius.max()), 3),
               "max_radius_mode": int(radius.argmax()) + 1, "coupled_radius": round(coupled["radius"], 3),
               "cem_unstable_modes": unstable(cem), "cem_max_radius": round(float(cem.max()), 3),
-              "cem_max_radius_mode": int(cem.argmax()) + 1}
+              "cem_max_radius_mode": int(cem.argmax()) + 1,
+              "coupled_radius_alone": round(loop_radius(coupled["law"], np.zeros((radius.size, radius.size))), 3)}
     if plant is not None:
         fields["coupled_radius_wfs"] = round(loop_radius(coupled["law"], plant), 3)
     return fields, radius, cem
 
 
 def model_at(scenario: str, seed: int, frame: int, progress: bool = True, save: str | None = None,
-             plant: np.ndarray | None = None) -> dict:
-    """The predictions alone for the model a ``ci`` PETS run holds at ``frame`` (the replay
-    stops there): per-mode radii of the optimum and of CEM, and the coupled optimum's (with
-    ``plant``, a measured G, also with it)."""
-    _, ctrl, _, _ = replay(RunSpec(scenario, "pets", "ci", seed), frame, progress, stop=True)
+             plant: np.ndarray | None = None, settings: dict | None = None) -> dict:
+    """The predictions alone for the model a ``ci`` PETS run (with ``settings``, PETS
+    settings over the defaults) holds at ``frame`` (the replay stops there): per-mode radii
+    of the optimum and of CEM, and the coupled optimum's (with ``plant``, a measured G, also
+    with it)."""
+    _, ctrl, _, _ = replay(RunSpec(scenario, "pets", "ci", seed, settings=settings or {}), frame, progress, stop=True)
     fields, _, _ = _predictions(ctrl, f"pets-{scenario}-seed{seed}-frame{frame}", save, plant)
     return {"scenario": scenario, "seed": seed, "tap_frame": frame, **fields}
 
@@ -279,20 +287,28 @@ def main(argv=None):
     p.add_argument("--plant-response", action="store_true",
                    help="with --tap: also the coupled optimum's loop with the WFS's measured response G "
                         "(suite.tools.wfs_response, around an integrator's residual, with noise)")
+    p.add_argument("--set", action="append", default=[], metavar="controller.KEY=VALUE",
+                   help="with --tap: a PETS setting of the replayed run (e.g. controller.explore_std_m=2e-7)")
     args = p.parse_args(argv)
+    overrides = {}
+    for o in args.set:
+        if not o.startswith("controller.") or args.tap is None:
+            p.error(f"--set {o!r}: only controller.KEY=VALUE settings, with --tap")
+        overrides.update(parse_override(o[len("controller."):]))
     for seed in (int(x) for x in args.seeds.split(",")):
         if args.tap is not None:
             plant = None
             if args.plant_response:
                 from .wfs_response import wfs_response
                 plant = wfs_response(args.scenario, "ci", seed)["G"]
-            r = model_at(args.scenario, seed, args.tap, save=args.save, plant=plant)
+            r = model_at(args.scenario, seed, args.tap, save=args.save, plant=plant, settings=overrides)
             print(json.dumps(r) if args.json else
                   f"{args.scenario} seed {seed}, the model of frame {args.tap}: unstable modes (ρ ≥ 1) "
                   f"{r['predicted_unstable_modes'] or 'none'}, max ρ {r['max_radius']} (mode {r['max_radius_mode']}); "
                   f"CEM: {r['cem_unstable_modes'] or 'none'}, max ρ {r['cem_max_radius']} "
                   f"(mode {r['cem_max_radius_mode']}); coupled optimum ρ {r['coupled_radius']}"
-                  + (f", with the WFS's measured response {r['coupled_radius_wfs']}" if plant is not None else ""))
+                  + (f", with the WFS's measured response {r['coupled_radius_wfs']}" if plant is not None else "")
+                  + f", with no plant response (the law's own recursion) {r['coupled_radius_alone']}")
             continue
         r = runaway_yardstick(args.scenario, seed, args.window, save=args.save)
         if args.json:
