@@ -4,14 +4,14 @@ along the KL modes, G = ∂(B⁺C·w)/∂(B⁺v), against the calibration's nois
 The calibration measures the interaction matrix on a flat wavefront without noise, so C·D
 is the identity on the controlled KL space. In closed loop the Shack-Hartmann sees a
 residual of ~100 nm rms (its spots broaden and leave the 10 × 10-pixel fields in part) and,
-below magnitude 0, photon and read noise through a thresholded centre of gravity: both
-change the response a controller meets. G is measured by central differences: the DM
+at faint guide stars (mag9, mag10), photon and read noise through a thresholded centre of
+gravity: both change the response a controller meets. G is measured by central differences: the DM
 shows ±``amplitude`` m rms of one KL mode on top of a base wavefront, ``loops`` noise
 draws at each sign (the plant's batch dimension), the mean difference of the residual
 voltages' KL coefficients per unit coefficient of the command. Base wavefronts: flat, and
 the residuals of an integrator loop (gain ``gain``) at ``bases`` frames after ``settle``,
-``spacing`` apart, G averaged over them. The plant and its seed are the run's
-(``scenarios``, ``seed``); this tool sees the plant, a controller never does.
+``spacing`` apart, G averaged over them. The plant is the scenario's, seeded with
+``seed``; this tool sees the plant, a controller never does.
 
 Printed per group of KL modes: the mean, min and max of G's diagonal, the largest
 off-diagonal entry, the range of G's eigenvalues' real parts, and the diagonal's standard
@@ -65,9 +65,9 @@ def wfs_response(scenario: str, profile: str = "ci", seed: int = 0, loops: int =
     for base in base_opds:
         base = base.expand(loops, -1, -1)
         for k in range(k_modes):
-            cmd = basis[:, k].float()
-            cmd = cmd * (amplitude / float(probe.rms(probe.dm.surface(cmd[None]))[0]))  # ±amplitude m rms on the DM
-            d = probe.dm.surface(cmd[None]).expand(loops, -1, -1)
+            unit = probe.dm.surface(basis[:, k].float()[None])  # (1, n, n) a unit coefficient, m
+            scale = amplitude / float(probe.rms(unit)[0])  # ±amplitude m rms on the DM
+            cmd, d = basis[:, k].float() * scale, (unit * scale).expand(loops, -1, -1)
             diff = (probe.wfs.measure(base + d, noise=noise) - probe.wfs.measure(base - d, noise=noise)) @ C.T
             coef = (diff @ pinv.T).double() / (2 * float(pinv[k] @ cmd))  # (loops, K) per unit coefficient
             G[:, k] += coef.mean(0).numpy() / len(base_opds)
