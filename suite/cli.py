@@ -191,8 +191,10 @@ def cmd_report(a):
         for p in report.make_figures(figs, a.profile, a.out, store, a.jobs, stored_only=a.stored_only):
             print(f"wrote {p}")
     elif a.what == "regress":
-        passed, diff = report.regress(a.profile, a.reference, store, a.jobs)
+        passed, diff, moved = report.regress(a.profile, a.reference, store, a.jobs)
         print(diff)
+        if moved:  # again at the end, where a CI log's tail shows it
+            print(f"\nmoved past the tolerance:\n{moved}")
         print(f"regress ({a.profile}): " + ("PASSED" if passed else "FAILED: a metric moved past its tolerance"))
         return 0 if passed else 1
     elif a.what == "regress-runs":

@@ -29,6 +29,14 @@ def test_frames_to_pass_and_to_converge():
     assert frames_to_pass(curve, -3.0) == 1200 and frames_to_pass(curve, -1.0) is None
     assert frames_to_converge(curve) == 1200  # -2.2 is within 10 % of the last -2.1
     assert frames_to_converge(curve[:3]) is None  # only the last episode itself is "converged"
+    # the plateau (episodes starting from frame 2000) scatters by s = 0.46 around -2.125: one
+    # episode 0.58 off its mean is within 2 s, the turbulence's luck; one 1.4 off is a relapse
+    noisy = [{"frames_end": 400 * (i + 1), "reward": [r]}
+             for i, r in enumerate([-9.0, -5.0, -2.1, -2.7, -2.1, -1.6, -2.4, -2.6, -1.9])]
+    assert frames_to_converge(noisy) is None  # against the last episode alone, within 10 %
+    assert frames_to_converge(noisy, plateau_from=2000) == 1200
+    noisy[3]["reward"] = [-3.5]
+    assert frames_to_converge(noisy, plateau_from=2000) == 2000
 
 
 class _Run:
@@ -107,6 +115,20 @@ def test_compare_passes_on_itself_and_catches_changes():
     gone = new["strehl"].pop(0)
     verdicts = {r["what"]: r["verdict"] for r in compare(ref, new)}
     assert verdicts[f"Strehl {gone['scenario']}/{gone['controller']}"] == "REGRESSED (missing)"
+
+
+def test_regress_lists_the_moved_metrics_alone_after_the_table(monkeypatch, capsys):
+    """A CI log shows its last lines: the regressed rows come again there, and nothing else."""
+    import suite.report as report
+    from suite import cli
+    moved = read_tables(REFERENCE)
+    row = next(r for r in moved["strehl"] if (r["scenario"], r["controller"]) == ("mag0", "eof"))
+    row["strehl_mean"] = row["strehl_lo"] - 0.05
+    monkeypatch.setattr(report, "make_tables", lambda *a, **k: moved)
+    assert cli.main(["report", "regress", "--profile", "ci"]) == 1
+    tail = capsys.readouterr().out.splitlines()[-4:]
+    assert tail[-2].startswith("REGRESSED") and "Strehl mag0/eof" in tail[-2]
+    assert tail[-1] == "regress (ci): FAILED: a metric moved past its tolerance"
 
 
 def test_tables_round_trip_through_csv(tmp_path):

@@ -78,11 +78,12 @@ def regress_runs(profile: str, controllers=None, skip=(), store=None, jobs=None,
     return len(specs) - sum(len(r) for r in runs.values())
 
 
-def regress(profile: str, reference_dir=None, store=None, jobs=None, progress=True) -> tuple[bool, str]:
-    """Re-run what the tables need, compare with the references: (passed, diff table)."""
+def regress(profile: str, reference_dir=None, store=None, jobs=None, progress=True) -> tuple[bool, str, str]:
+    """Re-run what the tables need, compare with the references: (passed, diff table, the
+    regressed rows alone: what a log's last lines should show)."""
     reference = read_tables(reference_dir or f"results/reference/{profile}")
     new = make_tables(profile, f"results/tables/{profile}-regress", store, jobs, progress,
                       command=f"make regress PROFILE={profile}", specs=regress_specs(profile))
     rows = compare(reference, new)
-    passed = not any(r["verdict"].startswith("REGRESSED") for r in rows)
-    return passed, format_diff(rows)
+    moved = [r for r in rows if r["verdict"].startswith("REGRESSED")]
+    return not moved, format_diff(rows), format_diff(moved) if moved else ""

@@ -68,7 +68,7 @@ def integrator_episode_reward(runs) -> float | None:
     vals = []
     for r in runs:
         start = r.summary["learning_frames"] + r.summary["transient_frames"]
-        vals += [first_loop(e["reward"]) for e in r.learning_curve if e["frames_end"] - _episode_frames(r) >= start]
+        vals += [first_loop(e["reward"]) for e in r.learning_curve if e["frames_end"] - _curve_episode_frames(r.learning_curve) >= start]
     return float(np.mean(vals)) if vals else None
 
 
@@ -76,11 +76,6 @@ def _evaluation_reward(run) -> float:
     """Mean per-frame reward (m²) of a run's evaluation window (loop 0)."""
     start = run.summary["learning_frames"] + run.summary["transient_frames"]
     return float(run.frames["reward"][0, start:].mean())
-
-
-def _episode_frames(run) -> int:
-    curve = run.learning_curve
-    return curve[0]["frames_end"] if curve else 1
 
 
 def frames_to_pass(curve: list, target: float) -> int | None:
@@ -91,17 +86,34 @@ def frames_to_pass(curve: list, target: float) -> int | None:
     return None
 
 
-def frames_to_converge(curve: list, tolerance: float = 0.10) -> int | None:
-    """Frames at the end of the first episode after which every reward stays within
-    ``tolerance`` of the last episode's; None unless at least one later episode confirms it."""
+def frames_to_converge(curve: list, plateau_from: int | None = None, tolerance: float = 0.10) -> int | None:
+    """Frames at the end of the first episode after which every episode's reward stays within
+    the plateau's band; None unless at least one later episode confirms it.
+
+    The plateau is the episodes that start at or after frame ``plateau_from`` (a run's
+    evaluation window; the last episode alone if None or fewer than two), its level their mean
+    reward r̄, its band ± max(``tolerance``·|r̄|, 2 s), s their sample standard deviation: the
+    episode-to-episode scatter of the turbulence, which a converged learner still shows
+    (ci mag0: 12-16 % for the integrator and the theoretical limit), so a single episode's
+    luck neither makes nor breaks convergence."""
     if len(curve) < 2:
         return None
     rewards = np.array([first_loop(e["reward"]) for e in curve])
-    ok = np.abs(rewards - rewards[-1]) <= tolerance * abs(rewards[-1])
+    starts = np.array([e["frames_end"] for e in curve]) - _curve_episode_frames(curve)
+    plateau = rewards[starts >= plateau_from] if plateau_from is not None else rewards[-1:]
+    if len(plateau) < 2:
+        plateau = rewards[-1:]
+    level = plateau.mean()
+    band = max(tolerance * abs(level), 2 * plateau.std(ddof=1) if len(plateau) > 1 else 0.0)
+    ok = np.abs(rewards - level) <= band
     for i in range(len(curve) - 1):
         if ok[i:].all():
             return curve[i]["frames_end"]
     return None
+
+
+def _curve_episode_frames(curve: list) -> int:
+    return curve[0]["frames_end"] if curve else 1
 
 
 def build_tables(runs: dict) -> dict[str, list[dict]]:
@@ -127,7 +139,9 @@ def build_tables(runs: dict) -> dict[str, list[dict]]:
         if curve_runs:
             passes = [frames_to_pass(r.summary["learning_curve"], target) if target is not None else None
                       for r in curve_runs]
-            conv = [frames_to_converge(r.summary["learning_curve"]) for r in curve_runs]
+            # the whole curve (learning and evaluation episodes), the evaluation's as the plateau
+            conv = [frames_to_converge(r.learning_curve, r.summary["learning_frames"] + r.summary["transient_frames"])
+                    for r in curve_runs]
             learning.append({
                 "scenario": scen, "controller": ctrl, "seeds": len(curve_runs),
                 "budget_frames": curve_runs[0].summary["learning_frames"],
