@@ -129,6 +129,7 @@ def test_regress_lists_the_moved_metrics_alone_after_the_table(monkeypatch, caps
     tail = capsys.readouterr().out.splitlines()[-4:]
     assert tail[-2].startswith("REGRESSED") and "Strehl mag0/eof" in tail[-2]
     assert tail[-1] == "regress (ci): FAILED: a metric moved past its tolerance"
+    assert sum(line.startswith("REGRESSED") for line in tail) == 1
 
 
 def test_tables_round_trip_through_csv(tmp_path):

@@ -68,7 +68,8 @@ def integrator_episode_reward(runs) -> float | None:
     vals = []
     for r in runs:
         start = r.summary["learning_frames"] + r.summary["transient_frames"]
-        vals += [first_loop(e["reward"]) for e in r.learning_curve if e["frames_end"] - _curve_episode_frames(r.learning_curve) >= start]
+        ep = _curve_episode_frames(r.learning_curve)
+        vals += [first_loop(e["reward"]) for e in r.learning_curve if e["frames_end"] - ep >= start]
     return float(np.mean(vals)) if vals else None
 
 
@@ -94,18 +95,15 @@ def frames_to_converge(curve: list, plateau_from: int | None = None, tolerance: 
     evaluation window; the last episode alone if None or fewer than two), its level their mean
     reward r̄, its band ± max(``tolerance``·|r̄|, 2 s), s their sample standard deviation: the
     episode-to-episode scatter of the turbulence, which a converged learner still shows
-    (ci mag0: 12-16 % for the integrator and the theoretical limit), so a single episode's
-    luck neither makes nor breaks convergence."""
+    (docs/notes/2026-12-19-frames-to-converge.md), so one episode's luck neither makes nor
+    breaks convergence."""
     if len(curve) < 2:
         return None
     rewards = np.array([first_loop(e["reward"]) for e in curve])
     starts = np.array([e["frames_end"] for e in curve]) - _curve_episode_frames(curve)
-    plateau = rewards[starts >= plateau_from] if plateau_from is not None else rewards[-1:]
-    if len(plateau) < 2:
-        plateau = rewards[-1:]
-    level = plateau.mean()
-    band = max(tolerance * abs(level), 2 * plateau.std(ddof=1) if len(plateau) > 1 else 0.0)
-    ok = np.abs(rewards - level) <= band
+    plateau = rewards[starts >= plateau_from] if plateau_from is not None else rewards[:0]
+    level, spread = (plateau.mean(), 2 * plateau.std(ddof=1)) if len(plateau) > 1 else (rewards[-1], 0.0)
+    ok = np.abs(rewards - level) <= max(tolerance * abs(level), spread)
     for i in range(len(curve) - 1):
         if ok[i:].all():
             return curve[i]["frames_end"]
