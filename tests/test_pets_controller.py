@@ -79,3 +79,24 @@ def test_after_a_diverged_frame_the_controller_keeps_its_last_model():
             model, planner = ctrl.model, ctrl.optimal
             assert stats["train_samples"] > 0 and planner is not None
     assert stats == {"train_samples": 0} and ctrl.model is model and ctrl.optimal is planner
+
+
+@pytest.mark.parametrize("window", [0, 50])
+def test_the_model_trains_on_every_frame_so_far_or_on_its_last_window(window):
+    """``window_frames = 0`` (the paper's "all data so far"): the log grows past its first
+    capacity (1024 frames) and the training set starts at frame 0; a window of 50 keeps only
+    the last 50 frames. A sample needs 4 frames of history and a next frame: n − 5 of n."""
+    from controllers.base import Observation
+    from controllers.pets.controller import HISTORY
+    ctrl = reset_pets({"window_frames": window})
+    slopes = torch.Generator().manual_seed(3)
+    residuals = []
+    for t in range(1100):
+        w = torch.randn(1, ctrl.C.shape[1], generator=slopes)
+        ctrl.act(Observation(t, w))
+        residuals.append(w @ ctrl.C.T)
+    x, _, scales = ctrl._dataset()
+    first = 0 if window == 0 else 1100 - window  # the oldest frame trained on
+    assert x.shape[0] == (1100 - first) - HISTORY - 1
+    for sample, frame in ((0, first + HISTORY), (-1, 1100 - 2)):  # channel 4 holds r_t
+        assert torch.allclose(x[sample, 4], ctrl.grid.to_image(residuals[frame])[0] / scales.residual)

@@ -2,9 +2,10 @@
 and the measured modal growth recovers a known rate."""
 
 import numpy as np
+import torch
 
 from suite.store import RunSpec, RunStore
-from suite.tools.pets_runaway import BLOCK, modal_growth, replay, runaway_onset
+from suite.tools.pets_runaway import BLOCK, modal_growth, model_frame, replay, runaway_onset
 
 
 def test_modal_growth_recovers_a_known_rate_per_frame():
@@ -38,6 +39,13 @@ def test_the_replay_is_the_stored_run_and_taps_the_controller(tmp_path):
     recorded = np.load(tmp_path / stored["key"] / "frames.npz")["command"][20 + delay:, 0, 0]
     assert np.array_equal(commands[:-delay, stored["recorded_actuator"]].astype(np.float32), recorded)
     assert ctrl is not None and ctrl.__class__.__name__ == "Integrator"
+
+
+def test_a_runaway_is_laid_at_the_model_installed_at_the_start_of_its_episode():
+    # ci: 8 learning episodes of 200 frames, then the evaluation's retrainings at 1800, 2000, …
+    assert model_frame(2027, 1600, 200) == 2000  # an evaluation episode's model, not learning's last
+    assert model_frame(213, 1600, 200) == 200  # the first model
+    assert model_frame(None, 1600, 200) == 1600  # a loop that holds: the end of learning's
 
 
 def test_the_runaway_onset_is_the_first_frame_above_the_turbulence():
@@ -115,3 +123,24 @@ def test_the_loop_radius_with_a_plant_response_other_than_the_calibration():
     assert abs(loop_radius(law, 2.5 * np.eye(k)) - np.sqrt(1.5)) < 1e-6
     assert abs(loop_radius(law, np.diag([1.0, 1.0, 1.9])) - np.sqrt(0.9)) < 1e-6
     assert abs(loop_radius(law, np.zeros((k, k))) - 1) < 1e-6  # nothing seen: a_t = −a_{t−1}, z² = 1
+
+
+def test_a_window_loaded_from_telemetry_is_the_one_the_controller_logged():
+    """``log_window`` rebuilds a run's training window from its telemetry: the same inputs and
+    targets as the controller that acted on those slopes, with a window and with every frame."""
+    from _pets import reset_pets
+    from controllers.base import Observation
+    from suite.tools.pets_runaway import log_window
+    for window in (0, 120):
+        acted = reset_pets({"window_frames": window})
+        g = torch.Generator().manual_seed(4)
+        slopes, commands = [], []
+        for t in range(300):
+            w = torch.randn(1, acted.C.shape[1], generator=g)
+            slopes.append(w)
+            commands.append(acted.act(Observation(t, w)).clone())
+        loaded = reset_pets({"window_frames": window})
+        start = log_window(loaded, torch.stack(slopes), torch.stack(commands), 300)
+        assert start == (0 if window == 0 else 180)
+        for a, b in zip(acted._dataset()[:2], loaded._dataset()[:2]):
+            assert torch.allclose(a, b, rtol=1e-4, atol=1e-5 * float(a.abs().max()))  # float32 matmul order

@@ -199,6 +199,32 @@ def test_regress_runs_computes_only_the_named_controllers_runs(monkeypatch, tmp_
         report.regress_runs("ci", ["pets"], ["pets"], RunStore(tmp_path))
 
 
+def test_a_variant_row_is_its_own_row_and_the_runs_of_the_same_command_line(monkeypatch):
+    from suite.cli import _split_set
+    from suite.report import plan
+    from suite.sweep import SweepReport
+    linear = [sp for sp in plan.table_specs("ci") if sp.settings]
+    assert {(sp.scenario, sp.controller, sp.seed) for sp in linear} == {
+        (s, "pets", k) for s in plan.SCENARIOS for k in range(3)}
+    assert not any(sp.settings for sp in plan.regress_specs("ci") + plan.table_specs("paper"))
+    # `aobench sweep ... --set 'controller.model="linear"'` computes the very runs the row reads
+    assert linear[0].key() == RunSpec(linear[0].scenario, "pets", "ci", linear[0].seed,
+                                      settings=_split_set(['controller.model="linear"'])[1]).key()
+    default = RunSpec(linear[0].scenario, "pets", "ci", linear[0].seed)
+    assert default.key() != linear[0].key()
+    assert (plan.row_name(default), plan.row_name(linear[0])) == ("pets", "pets[model=linear]")
+
+    class Everything:  # a store that has every run; a run "loads" as its key
+        root = "unused"
+        has = staticmethod(lambda sp: True)
+        load = staticmethod(lambda key: key)
+
+    monkeypatch.setattr(plan, "sweep", lambda *a, **k: SweepReport())
+    runs = plan.ensure([default, linear[0]], Everything(), progress=False)
+    assert runs == {(default.scenario, "pets"): [default.key()],
+                    (default.scenario, "pets[model=linear]"): [linear[0].key()]}  # never one mean
+
+
 class _Stored:
     """A store that holds exactly the given keys."""
 

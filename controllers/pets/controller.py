@@ -6,8 +6,9 @@ actuator grid. Action a_t = P·Δv (a command increment, projected onto the cont
 space); v_t = v_{t−1} + a_t. The first episode sends zero-mean Gaussian random voltages
 (std ``explore_std_m``, projected; the paper's "random actions (DM control voltages)"),
 or with ``first_episode = "integrator"`` the tuned integrator plus Gaussian increments;
-after each episode the ensemble is re-initialised and retrained on the last
-``window_frames`` frames; every later frame plans with CEM (controllers/pets/planner.py).
+after each episode (during the evaluation too) the ensemble is re-initialised and
+retrained on every frame so far (or the last ``window_frames``); every later frame plans
+with CEM (controllers/pets/planner.py).
 The settings and their defaults: ``controllers/pets/settings.py``.
 """
 
@@ -56,7 +57,7 @@ class PETS(Controller):
         self.last_plan = zero.unsqueeze(1).expand(-1, s.horizon, -1)  # a_{t−1} … a_{t+T−2} (m)
         self.commands = [zero] * HISTORY  # v_{t−1} … v_{t−4}
         self.residuals = [zero] * HISTORY  # r_t … r_{t−3} (after this frame's measurement)
-        cap = s.window_frames
+        cap = s.window_frames or 1024  # 0: every frame, in a log that doubles when full
         self.r_log = torch.zeros(cap, batch, n_act, device=device, dtype=dtype)  # r_t
         self.v_log = torch.zeros(cap, batch, n_act, device=device, dtype=dtype)  # v_t
         self.frames = 0
@@ -77,6 +78,8 @@ class PETS(Controller):
             a = self._plan()
         self.command = self.command + a
         self.action = a
+        if not self.settings.window_frames and self.frames == self.r_log.shape[0]:
+            self.r_log, self.v_log = (torch.cat([x, torch.zeros_like(x)]) for x in (self.r_log, self.v_log))
         slot = self.frames % self.r_log.shape[0]
         self.r_log[slot], self.v_log[slot] = r, self.command
         self.frames += 1

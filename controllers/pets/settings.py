@@ -33,7 +33,10 @@ class PETSSettings(Settings):
     weight_decay: float = 3e-5  # Adam's L2 weight decay (mbrl-lib's PETS model_wd)
     holdout: float = 0.1  # the last fraction of the window held out for early stopping
     patience: int = 25  # epochs without a 1 % held-out improvement before training stops (mbrl-lib's)
-    window_frames: int = 8000  # the last frames trained on
+    #: the last frames trained on; 0: every frame so far (the paper's Algorithm 1, the reference
+    #: codes' replay buffer): a window that forgets the learning episodes loses the data that
+    #: identify the DM's response (docs/notes/2026-12-20-pets-window.md)
+    window_frames: int = 0
     reinitialise: bool = True  # a new model each episode (false: train the last one on)
     # the first episode's exploration
     first_episode: Literal["integrator", "random"] = "integrator"  # integrator + noise, or random voltages
@@ -64,9 +67,10 @@ class PETSSettings(Settings):
     cpu_kernel: bool = False  # the planner's reward through one compiled C++ kernel (CPU)
 
     def check(self, key):
-        for name in ("members", "hidden", "epochs", "patience", "batch_size", "window_frames", "particles", "elites",
+        for name in ("members", "hidden", "epochs", "patience", "batch_size", "particles", "elites",
                      "iterations", "horizon"):
             require(getattr(self, name) >= 1, f"{key}.{name}", f"must be ≥ 1, got {getattr(self, name)}")
+        require(self.window_frames >= 0, f"{key}.window_frames", f"must be ≥ 0 (0: every frame), got {self.window_frames}")
         for name in ("learning_rate", "init_std_m"):
             require(getattr(self, name) > 0, f"{key}.{name}", f"must be > 0, got {getattr(self, name)}")
         require(0 <= self.holdout < 0.5, f"{key}.holdout", f"must be in [0, 0.5), got {self.holdout}")

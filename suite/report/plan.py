@@ -6,7 +6,7 @@ import sys
 from ..store import RunSpec, RunStore
 from ..sweep import sweep
 
-__all__ = ["MAGNITUDES", "MISREGISTERED", "FIGURES", "GPU_RUNS", "table_specs", "regress_specs", "figure_specs",
+__all__ = ["MAGNITUDES", "MISREGISTERED", "FIGURES", "GPU_RUNS", "VARIANTS", "row_name", "table_specs", "regress_specs", "figure_specs",
            "seeds_for", "available", "ensure", "not_run_rows"]
 
 MAGNITUDES = {"mag0": 0, "mag9": 9, "mag10": 10}
@@ -24,6 +24,11 @@ _PETS_SEEDS = {"ci": range(3), "quick": range(1), "paper": range(3)}
 REGRESS_SEEDS = range(2)
 REGRESS_LEARNER_SEEDS = {"pets": range(1)}
 REGRESS_LEARNER_SCENARIOS = {"pets": ("mag0",), "po4ao": ("mag0",)}
+#: table rows beyond the controllers' defaults, per profile: (controller, settings), each on
+#: the controller's seeds in every scenario, named by :func:`row_name`. PETS with the paper's
+#: §5 linear alternative ("a much simpler linear model, e.g., an autoregressive model")
+#: separates the planner from the network (issue 22); 15 more PETS runs, ~7 h of one core
+VARIANTS = {"ci": (("pets", {"model": "linear"}),)}
 #: controllers whose runs at a profile need a GPU: PETS at paper size plans 1.1–4.6 s a step on
 #: 2 CPU cores (docs/PERFORMANCE.md), 6–21 h for its 16 000 frames and 20 retrainings
 GPU_RUNS = {"paper": ("pets",)}
@@ -44,14 +49,26 @@ def seeds_for(controller: str, profile: str) -> range:
     return (_PETS_SEEDS if controller == "pets" else _SEEDS)[profile]
 
 
+def row_name(spec: RunSpec) -> str:
+    """The table row a run belongs to: its controller, with the settings it overrides as
+    ``name[key=value,...]`` (``pets[model=linear]``), so a variant never averages with the default."""
+    if not spec.settings:
+        return spec.controller
+    return f"{spec.controller}[{','.join(f'{k}={v}' for k, v in sorted(spec.settings.items()))}]"
+
+
 def table_specs(profile: str) -> list[RunSpec]:
-    """Every run of the result tables: scenario × controller × its seeds."""
-    return [RunSpec(s, c, profile, seed) for s in SCENARIOS for c in CONTROLLERS for seed in seeds_for(c, profile)]
+    """Every run of the result tables: scenario × controller (and :data:`VARIANTS`) × its seeds."""
+    rows = [(c, {}) for c in CONTROLLERS] + list(VARIANTS.get(profile, ()))
+    return [RunSpec(s, c, profile, seed, settings=dict(kw)) for s in SCENARIOS for c, kw in rows
+            for seed in seeds_for(c, profile)]
 
 
 def regress_specs(profile: str) -> list[RunSpec]:
-    """The runs behind ``results/reference/<profile>/``: a subset of :func:`table_specs`."""
-    return [sp for sp in table_specs(profile) if sp.seed in REGRESS_LEARNER_SEEDS.get(sp.controller, REGRESS_SEEDS)
+    """The runs behind ``results/reference/<profile>/``: a subset of :func:`table_specs`'s
+    default controllers (no variant)."""
+    return [sp for sp in table_specs(profile) if not sp.settings
+            and sp.seed in REGRESS_LEARNER_SEEDS.get(sp.controller, REGRESS_SEEDS)
             and sp.scenario in REGRESS_LEARNER_SCENARIOS.get(sp.controller, (sp.scenario,))]
 
 
@@ -92,7 +109,7 @@ def not_run_rows(left: list[tuple[RunSpec, str]]) -> list[dict]:
     """The left-out runs as table rows: scenario, controller, seeds (e.g. "0-2"), reason."""
     groups = {}
     for sp, why in left:
-        groups.setdefault((sp.scenario, sp.controller, why), []).append(sp.seed)
+        groups.setdefault((sp.scenario, row_name(sp), why), []).append(sp.seed)
     rows = []
     for (scen, ctrl, why), seeds in sorted(groups.items()):
         seeds = sorted(seeds)
@@ -103,12 +120,12 @@ def not_run_rows(left: list[tuple[RunSpec, str]]) -> list[dict]:
 
 
 def ensure(specs: list[RunSpec], store: RunStore, jobs=None, progress=True) -> dict:
-    """Run what is missing (a parallel sweep), then {(scenario, controller): [StoredRun]}."""
+    """Run what is missing (a parallel sweep), then {(scenario, row_name): [StoredRun]}."""
     report = sweep(specs, store.root, jobs=jobs, progress=progress)
     for label, msg in report.failed:
         print(f"aobench: run failed, left out of the report: {label}: {msg}", file=sys.stderr)
     out = {}
     for sp in specs:
         if store.has(sp):
-            out.setdefault((sp.scenario, sp.controller), []).append(store.load(sp.key()))
+            out.setdefault((sp.scenario, row_name(sp)), []).append(store.load(sp.key()))
     return out

@@ -120,8 +120,11 @@ def bench_training(device: str, repeats: int, batch: int, side: int = 24) -> dic
 def _print_training(device: str, repeats: int):
     """The training table; a retraining is epochs × ⌈window / batch⌉ steps at each profile's
     PETS settings."""
-    sizes = {profile: controller_settings(PETS, load_scenario("mag0", profile).controllers.get("pets", {}), {})
-             for profile in ("quick", "paper")}
+    scenarios = {profile: load_scenario("mag0", profile) for profile in ("quick", "paper")}
+    sizes = {profile: controller_settings(PETS, sc.controllers.get("pets", {}), {}) for profile, sc in scenarios.items()}
+    # frames of the retraining at the end of learning: the window, or with 0 every learning frame
+    trained = {profile: sizes[profile].window_frames or sc.protocol.episodes * sc.protocol.episode_frames
+               for profile, sc in scenarios.items()}
     batch = sizes["paper"].batch_size
     if any(s.batch_size != batch for s in sizes.values()):
         raise ConfigError("bench-pets: the quick and paper profiles train on different batch sizes")
@@ -133,7 +136,7 @@ def _print_training(device: str, repeats: int):
     print("-" * len(head))
     for name, t in times.items():
         speed = f"{np.median(times['per member']) / np.median(t):7.2f}×"
-        per_training = " ".join(f"{np.median(t) * s.epochs * -(-s.window_frames // batch):18.0f}" for s in sizes.values())
+        per_training = " ".join(f"{np.median(t) * s.epochs * -(-trained[p] // batch):18.0f}" for p, s in sizes.items())
         print(f"{device:6s} {name:14s} {1e3 * np.median(t):8.1f} {1e3 * np.percentile(t, 99):8.1f} {speed:>8s} {per_training}")
 
 

@@ -2,8 +2,10 @@
 loop ran on predict whether it runs away, and along which KL modes? (issue 22's yardstick
 for the runaways).
 
-PETS holds its last model from the end of learning on; at ``ci`` some mag9 seeds run away
-hundreds of frames later, and a mag10 seed right after its first model. For each seed the stored ``ci`` run is recomputed the way
+PETS retrains after every episode, in the evaluation too (the runner calls ``end_episode``
+every ``episode_frames``); at ``ci`` some mag9 seeds ran away 20–30 frames after the model of
+frame 2000 (with a 1600-frame window, the first that no longer held episodes 0–1), and a
+mag10 seed right after its first model. For each seed the stored ``ci`` run is recomputed the way
 the store computed it (its spec, settings and thread count; the tool checks that the
 replay gives the stored Strehl and runaway frame), with two taps: the controller at the
 tap frame (below), and every command from then on.
@@ -20,8 +22,12 @@ tap frame (below), and every command from then on.
   runaway's onset (the first frame whose residual exceeds the turbulence; else the run's
   end), and its rms there over its rms in the first frames after the tap.
 
-The tap is the first frame after learning, or, for a loop lost while learning, the first
-frame of the episode it was lost in (the model it ran on).
+The tap is the first frame of the episode the loop was lost in (the model it ran on), or,
+for a loop that holds, the first frame after learning.
+
+``--refit F1,F2,…``: the models the stored run trained at those frames (ends of episodes),
+refitted from its telemetry without a replay (:func:`refit`), each with the predictions and
+the run's own held-out error next to the refit's (equal for ``model = "linear"``).
 
 ``--tap FRAME``: the predictions alone for the model a run holds at FRAME (e.g. 200, each
 seed's first model), the replay stopped there. ``--plant-response``: with it, the coupled
@@ -48,7 +54,7 @@ from suite.store import RunSpec, RunStore
 
 from .pets_probe import _closed_loop_radius, linearised_planner, mean_rollout
 
-__all__ = ["replay", "planner_gains", "coupled_radius", "loop_radius", "modal_growth", "runaway_onset", "model_at", "runaway_yardstick"]
+__all__ = ["replay", "planner_gains", "coupled_radius", "loop_radius", "modal_growth", "model_frame", "runaway_onset", "model_at", "log_window", "refit", "runaway_yardstick"]
 
 BLOCK = 10  # frames per rms block of the measured growth
 
@@ -202,6 +208,13 @@ def modal_growth(coefficients: np.ndarray, window: int) -> tuple[np.ndarray, np.
     return np.exp(slope), blocks[-1] / np.maximum(blocks[0], 1e-30)
 
 
+def model_frame(onset: int | None, learning_frames: int, episode_frames: int) -> int:
+    """The frame the model a loop ran on at ``onset`` was installed at: the start of the onset's
+    episode (PETS retrains after every episode, the evaluation's too); with no runaway, the
+    end of learning."""
+    return learning_frames if onset is None else onset // episode_frames * episode_frames
+
+
 def runaway_onset(residual_rms: np.ndarray, open_loop_rms: np.ndarray) -> int | None:
     """The first frame whose residual exceeds the open-loop turbulence, None if none: where a
     loop has run away. The run's ``unstable_frame`` looks only at the evaluation, so a loop
@@ -244,11 +257,70 @@ def model_at(scenario: str, seed: int, frame: int, progress: bool = True, save: 
     return {"scenario": scenario, "seed": seed, "tap_frame": frame, **fields}
 
 
+def log_window(ctrl, slopes: torch.Tensor, commands: torch.Tensor, end: int) -> int:
+    """Load a reset PETS controller's logs with frames [start, end) of a run's telemetry, as
+    its ``act`` logged them (r_t = C·w_t, v_t the command it returned): slopes (N, B, n_slopes),
+    commands (N, B, n_act); start = end − ``window_frames`` (0 with ``window_frames = 0``),
+    returned. The controller then trains as it did at the end of frame end − 1."""
+    window = ctrl.settings.window_frames
+    start = max(0, end - window) if window else 0
+    cap = end - start
+    slots = torch.arange(start, end) % cap  # frame t lives in slot t mod capacity, as in act()
+    ctrl.r_log = torch.empty(cap, *commands.shape[1:], dtype=ctrl.dtype)
+    ctrl.v_log = torch.empty_like(ctrl.r_log)
+    ctrl.r_log[slots] = (slopes[start:end].to(ctrl.dtype) @ ctrl.C.T)
+    ctrl.v_log[slots] = commands[start:end].to(ctrl.dtype)
+    ctrl.frames = end
+    return start
+
+
+def refit(scenario: str, seed: int, frames: list[int], settings: dict | None = None, store: RunStore | None = None,
+          plant: np.ndarray | None = None) -> list[dict]:
+    """The models a stored ``ci`` PETS run (``settings`` over the defaults) trained at the ends
+    of episodes ``frames``, refitted from its telemetry (:func:`log_window`), each with the
+    three linearisations of :func:`_predictions` and the run's own held-out NMSE beside the
+    refit's: equal when the refit is the run's model (``model = "linear"``, least squares);
+    the network's refit draws other initial weights."""
+    from suite.calibration import calibrate
+    from suite.errors import AobenchError
+    from suite.telemetry import read_telemetry
+    from suite.threads import fixed_threads
+    from suite.tuning import resolve_settings
+    store = store or RunStore()
+    spec = RunSpec(scenario, "pets", "ci", seed, settings=settings or {})
+    if not store.has(spec):
+        raise AobenchError(f"--refit: {spec.label()} with {settings or 'the defaults'} is not in the store "
+                           f"(aobench run {scenario} pets --profile ci --seed {seed} [--set controller.KEY=VALUE])")
+    tel = read_telemetry(store.root / spec.key() / "telemetry.mcap")
+    if not np.array_equal(tel["slopes_frame"], np.arange(len(tel["slopes_frame"]))):
+        raise AobenchError("--refit: the run's telemetry is decimated (telemetry_every > 1): it needs every frame")
+    ran = {e["fields"]["frames_end"]: e["fields"] for e in tel["events"] if e["kind"] == "episode_end"}
+    scen = spec.load()
+    out = []
+    with fixed_threads(spec.threads):
+        s = resolve_settings(scen, "pets", dict(spec.settings), spec.device)
+        calib = calibrate(scen)
+        slopes, commands = torch.as_tensor(tel["slopes"]), torch.as_tensor(tel["command"])
+        for end in frames:
+            if end not in ran:
+                raise AobenchError(f"--refit {end}: not the end of an episode of this run ({', '.join(map(str, ran))})")
+            ctrl = get_controller("pets")()
+            ctrl.reset(calib, torch.Generator().manual_seed(seed), s)
+            start = log_window(ctrl, slopes, commands, end)
+            trained, stats = ctrl._train()
+            ctrl._install(trained)
+            fields, _, _ = _predictions(ctrl, f"pets-{scenario}-seed{seed}-refit{end}", None, plant)
+            out.append({"scenario": scenario, "seed": seed, "trained_at": end, "window": [start, end],
+                        "heldout_nmse": stats.get("heldout_nmse"), "run_heldout_nmse": ran[end].get("heldout_nmse"),
+                        **fields})
+    return out
+
+
 def runaway_yardstick(scenario: str, seed: int, window: int = 100, store: RunStore | None = None,
                       progress: bool = True, save: str | None = None) -> dict:
     """One seed's prediction against its run (``ci`` PETS). The tap is the model the loop ran
-    on when it ran away: the one installed at the start of that episode, or, after learning,
-    the last one."""
+    on when it ran away: the one installed at the start of that episode (learning or
+    evaluation); for a loop that holds, the one installed at the end of learning."""
     store = store or RunStore()
     spec = RunSpec(scenario, "pets", "ci", seed)
     stored = store.get(spec, progress=progress)
@@ -256,7 +328,7 @@ def runaway_yardstick(scenario: str, seed: int, window: int = 100, store: RunSto
     onset = runaway_onset(frames_npz["residual_rms_m"][0], frames_npz["open_loop_rms_m"][0])
     proto = spec.load().protocol
     learn = proto.episodes * proto.episode_frames
-    tap = learn if onset is None or onset >= learn else onset // proto.episode_frames * proto.episode_frames
+    tap = model_frame(onset, learn, proto.episode_frames)
     result, ctrl, commands, frames = replay(spec, tap, progress)
     s = result.summary
     fields, radius, cem = _predictions(ctrl, f"pets-{scenario}-seed{seed}-frame{tap}", save)
@@ -283,19 +355,30 @@ def main(argv=None):
     p.add_argument("--window", type=int, default=100, help="frames before the runaway of the measured growth fit")
     p.add_argument("--json", action="store_true")
     p.add_argument("--save", metavar="DIR", help="also save the tapped controller there (torch.save)")
-    p.add_argument("--tap", type=int, metavar="FRAME", help="only the predictions, for the model held at FRAME")
+    p.add_argument("--tap", type=int, metavar="FRAME", help="only the predictions, for the model installed at FRAME")
+    p.add_argument("--refit", metavar="F1,F2", help="the models the stored run trained at these frames, "
+                   "refitted from its telemetry (no replay), with the predictions")
     p.add_argument("--plant-response", action="store_true",
                    help="with --tap: also the coupled optimum's loop with the WFS's measured response G "
                         "(suite.tools.wfs_response, around an integrator's residual, with noise)")
     p.add_argument("--set", action="append", default=[], metavar="controller.KEY=VALUE",
-                   help="with --tap: a PETS setting of the replayed run (e.g. controller.explore_std_m=2e-7)")
+                   help="with --tap or --refit: a PETS setting of the run (e.g. controller.explore_std_m=2e-7)")
     args = p.parse_args(argv)
     overrides = {}
     for o in args.set:
-        if not o.startswith("controller.") or args.tap is None:
-            p.error(f"--set {o!r}: only controller.KEY=VALUE settings, with --tap")
+        if not o.startswith("controller.") or (args.tap is None and args.refit is None):
+            p.error(f"--set {o!r}: only controller.KEY=VALUE settings, with --tap or --refit")
         overrides.update(parse_override(o[len("controller."):]))
     for seed in (int(x) for x in args.seeds.split(",")):
+        if args.refit is not None:
+            for r in refit(args.scenario, seed, [int(x) for x in args.refit.split(",")], overrides):
+                print(json.dumps(r) if args.json else
+                      f"{args.scenario} seed {seed}, the model trained at frame {r['trained_at']} on frames "
+                      f"{r['window'][0]}–{r['window'][1]}: held-out NMSE {r['heldout_nmse']} (the run's "
+                      f"{r['run_heldout_nmse']}); coupled optimum ρ {r['coupled_radius']}, the law alone "
+                      f"{r['coupled_radius_alone']}; unstable modes (ρ ≥ 1) {r['predicted_unstable_modes'] or 'none'}, "
+                      f"max ρ {r['max_radius']} (mode {r['max_radius_mode']})")
+            continue
         if args.tap is not None:
             plant = None
             if args.plant_response:
