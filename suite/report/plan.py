@@ -27,7 +27,7 @@ REGRESS_LEARNER_SCENARIOS = {"pets": ("mag0",), "po4ao": ("mag0",)}
 #: table rows beyond the controllers' defaults, per profile: (controller, settings), each on
 #: the controller's seeds in every scenario, named by :func:`row_name`. PETS with the paper's
 #: §5 linear alternative ("a much simpler linear model, e.g., an autoregressive model")
-#: separates the planner from the network (issue 22); 15 more PETS runs, ~7 h of one core
+#: separates the planner from the network (issue 22); 15 more PETS runs, ~13 min each on one core
 VARIANTS = {"ci": (("pets", {"model": "linear"}),)}
 #: controllers whose runs at a profile need a GPU: PETS at paper size plans 1.1–4.6 s a step on
 #: 2 CPU cores (docs/PERFORMANCE.md), 6–21 h for its 16 000 frames and 20 retrainings

@@ -359,7 +359,7 @@ def main(argv=None):
     p.add_argument("--refit", metavar="F1,F2", help="the models the stored run trained at these frames, "
                    "refitted from its telemetry (no replay), with the predictions")
     p.add_argument("--plant-response", action="store_true",
-                   help="with --tap: also the coupled optimum's loop with the WFS's measured response G "
+                   help="with --tap or --refit: also the coupled optimum's loop with the WFS's measured response G "
                         "(suite.tools.wfs_response, around an integrator's residual, with noise)")
     p.add_argument("--set", action="append", default=[], metavar="controller.KEY=VALUE",
                    help="with --tap or --refit: a PETS setting of the run (e.g. controller.explore_std_m=2e-7)")
@@ -370,20 +370,21 @@ def main(argv=None):
             p.error(f"--set {o!r}: only controller.KEY=VALUE settings, with --tap or --refit")
         overrides.update(parse_override(o[len("controller."):]))
     for seed in (int(x) for x in args.seeds.split(",")):
+        plant = None
+        if args.plant_response and (args.tap is not None or args.refit is not None):
+            from .wfs_response import wfs_response
+            plant = wfs_response(args.scenario, "ci", seed)["G"]
         if args.refit is not None:
-            for r in refit(args.scenario, seed, [int(x) for x in args.refit.split(",")], overrides):
+            for r in refit(args.scenario, seed, [int(x) for x in args.refit.split(",")], overrides, plant=plant):
                 print(json.dumps(r) if args.json else
                       f"{args.scenario} seed {seed}, the model trained at frame {r['trained_at']} on frames "
                       f"{r['window'][0]}–{r['window'][1]}: held-out NMSE {r['heldout_nmse']} (the run's "
                       f"{r['run_heldout_nmse']}); coupled optimum ρ {r['coupled_radius']}, the law alone "
                       f"{r['coupled_radius_alone']}; unstable modes (ρ ≥ 1) {r['predicted_unstable_modes'] or 'none'}, "
-                      f"max ρ {r['max_radius']} (mode {r['max_radius_mode']})")
+                      f"max ρ {r['max_radius']} (mode {r['max_radius_mode']})"
+                      + (f"; with the WFS's measured response ρ {r['coupled_radius_wfs']}" if plant is not None else ""))
             continue
         if args.tap is not None:
-            plant = None
-            if args.plant_response:
-                from .wfs_response import wfs_response
-                plant = wfs_response(args.scenario, "ci", seed)["G"]
             r = model_at(args.scenario, seed, args.tap, save=args.save, plant=plant, settings=overrides)
             print(json.dumps(r) if args.json else
                   f"{args.scenario} seed {seed}, the model of frame {args.tap}: unstable modes (ρ ≥ 1) "
