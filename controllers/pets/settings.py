@@ -40,7 +40,9 @@ class PETSSettings(Settings):
     reinitialise: bool = True  # a new model each episode (false: train the last one on)
     # the first episode's exploration
     first_episode: Literal["integrator", "random"] = "integrator"  # integrator + noise, or random voltages
-    explore_std_m: float = 50e-9  # std of the Gaussian voltages (m), projected on the control space
+    #: std of the Gaussian voltages (m), projected on the control space: 200 nm, where 50 nm left the
+    #: first model unidentified (its loop unstable at mag10 and under 28 % MR; docs/notes/2026-12-20-pets-exploration.md)
+    explore_std_m: float = 200e-9
     integrator_gain: float = 0.0  # the integrator's gain while exploring; 0: its tuned gain
     # the planner
     #: ``cem`` the paper's cross-entropy method; ``optimal`` the closed-form optimum of the same
