@@ -11,16 +11,17 @@ from suite.calibration import calibrate
 from suite.plant import Plant
 from suite.settings import controller_settings
 from suite.tools.pets_probe import exact_delay_model
-from suite.tools.pets_yardsticks import cem_error, model_quality, optimal_plan
+from suite.tools.pets_yardsticks import YARDSTICK_EXPLORE_M, cem_error, model_quality, optimal_plan
 
 
 @pytest.fixture(scope="module")
 def explored():
-    """PETS after 100 frames of its first episode (ci, mag0) and one training."""
+    """PETS after 100 frames of its first episode (ci, mag0) and one training, exploring as the
+    yardstick command does (its states closed-loop residuals like a planned episode's)."""
     s = load_scenario("mag0", "ci")
     ctrl = PETS()
     ctrl.reset(calibrate(s), torch.Generator().manual_seed(0),
-               controller_settings(PETS, {**s.controllers.get("pets", {}), "epochs": 20}, {"integrator_gain": 0.5}))
+               controller_settings(PETS, {**s.controllers.get("pets", {}), "epochs": 20, "explore_std_m": YARDSTICK_EXPLORE_M}, {"integrator_gain": 0.5}))
     plant = Plant(s.plant, seed=0)
     for t in range(100):
         plant.apply(ctrl.act(Observation(t, plant.measure())))

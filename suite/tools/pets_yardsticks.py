@@ -100,6 +100,10 @@ def model_quality(ctrl: PETS) -> dict[str, float]:
             "heldout_samples": int(x_val.shape[0])}
 
 
+#: the first episode's exploration the yardsticks measure at (m per actuator and frame)
+YARDSTICK_EXPLORE_M = 50e-9
+
+
 def _overrides(sets, parser) -> dict:
     out = {}
     for o in sets:
@@ -118,7 +122,9 @@ def main(argv=None):
     p.add_argument("--rules", default=",".join(RULES), help="planner: initial-mean rules to measure")
     p.add_argument("--set", action="append", default=[], metavar="controller.KEY=VALUE", help="a PETS setting")
     args = p.parse_args(argv)
-    overrides = _overrides(args.set, p)
+    # the yardsticks' first episode explores with 50 nm unless --set says otherwise: its states are then
+    # closed-loop residuals like a planned episode's (Strehl ~0.6), not the 200 nm default's (Strehl ~0.05)
+    overrides = {"explore_std_m": YARDSTICK_EXPLORE_M, **_overrides(args.set, p)}
     if args.yardstick == "planner":
         ctrl, _, _ = first_episode(args.scenario, overrides)
         s = ctrl.settings
