@@ -2,7 +2,7 @@
 measured against a known answer (issue 22's two yardsticks).
 
 ``planner [--scenario S] [--states N] [--set controller.K=V …]``: the planner ceiling. After
-one first episode on ``S`` (ci, seed 0), on N consecutive logged states, with a linear model
+one first episode on ``S`` (ci, seed 0, exploring with :data:`YARDSTICK_EXPLORE_M`), on N consecutive logged states, with a linear model
 (``exact``: the noise-free delay physics r̂_{t+1} = r_t + a_{t−1}; ``fitted``: the
 least-squares model PETS's ``model = "linear"`` fits to the episode) the optimal plan of the
 reward −Σ_h ‖r̂_{t+h}‖² has a closed form (:func:`optimal_plan`: the rollout is affine in the
@@ -100,7 +100,9 @@ def model_quality(ctrl: PETS) -> dict[str, float]:
             "heldout_samples": int(x_val.shape[0])}
 
 
-#: the first episode's exploration the yardsticks measure at (m per actuator and frame)
+#: the first episode's exploration the yardsticks measure at (m per actuator and frame), unless
+#: --set says otherwise: its states are then closed-loop residuals like a planned episode's
+#: (Strehl 0.5–0.7), not the 200 nm default's (Strehl 0.03–0.07)
 YARDSTICK_EXPLORE_M = 50e-9
 
 
@@ -122,8 +124,6 @@ def main(argv=None):
     p.add_argument("--rules", default=",".join(RULES), help="planner: initial-mean rules to measure")
     p.add_argument("--set", action="append", default=[], metavar="controller.KEY=VALUE", help="a PETS setting")
     args = p.parse_args(argv)
-    # the yardsticks' first episode explores with 50 nm unless --set says otherwise: its states are then
-    # closed-loop residuals like a planned episode's (Strehl ~0.6), not the 200 nm default's (Strehl ~0.05)
     overrides = {"explore_std_m": YARDSTICK_EXPLORE_M, **_overrides(args.set, p)}
     if args.yardstick == "planner":
         ctrl, _, _ = first_episode(args.scenario, overrides)
