@@ -15,6 +15,7 @@ The settings and their defaults: ``controllers/pets/settings.py``.
 import copy
 import math
 import time
+from dataclasses import replace
 
 import torch
 
@@ -47,9 +48,10 @@ class PETS(Controller):
         self.C = calibration.tensor("reconstructor", device, dtype)
         self.P = calibration.tensor("projector", device, dtype)
         self.grid = ActuatorGrid(calibration.actuator_index, calibration.n_side, device, dtype)
-        self.cem = cem_settings(s)
+        # the CPU kernel plans on the CPU; on CUDA the torch path, whose one pass takes every particle
+        self.cem = replace(cem_settings(s), cpu_kernel=s.cpu_kernel and torch.device(device).type == "cpu")
         shape = ProbabilisticEnsemble.shape_of(**s.network())
-        if s.cpu_kernel and (why := cpu_kernel_unavailable(self.cem, device, shape)):
+        if self.cem.cpu_kernel and (why := cpu_kernel_unavailable(self.cem, device, shape)):
             raise ConfigError(f"controllers.pets.cpu_kernel: {why}; set it to false")
         n_act = calibration.n_actuators
         zero = torch.zeros(batch, n_act, device=device, dtype=dtype)

@@ -1,7 +1,7 @@
 """PETS's settings: the one source of every default of the model, the training and the planner.
 
-The paper's values where it states one (Nousiainen et al. 2021, table 2 and §3); the `ci`
-and `quick` profiles override the planner sizes, the epochs and the window
+The paper's values where it states one (Nousiainen et al. 2021, table 2 and §3); the
+profiles override the epochs, ``quick`` the planner sizes, ``ci`` turns on the CPU kernel
 (``scenarios/profiles/*.toml``). ``docs/CONTROLLERS.md`` tables each setting's source.
 """
 
@@ -66,7 +66,7 @@ class PETSSettings(Settings):
     member_average: bool = True  # each candidate through every member, ranked by their mean reward
     # speed only: the same numbers up to float rounding
     compile: bool = False  # torch.compile of the network's head (needs a C++ compiler on CPU)
-    cpu_kernel: bool = False  # the planner's reward through one compiled C++ kernel (CPU)
+    cpu_kernel: bool = False  # on CPU the planner's reward through one compiled C++ kernel (CUDA: the torch path)
 
     def check(self, key):
         for name in ("members", "hidden", "epochs", "patience", "batch_size", "particles", "elites",
