@@ -14,12 +14,12 @@ MISREGISTERED = {"mag0-mr14": 14, "mag0-mr28": 28}
 SCENARIOS = (*MAGNITUDES, *MISREGISTERED)
 CONTROLLERS = ("integrator", "lqg", "eof", "pets", "po4ao", "theoretical")
 
-#: seeds per profile; PETS costs ~14 min a run at ci on one core (3 seeds in all five
-#: scenarios: ~3.5 h of core time, the tables' longest part)
+#: seeds per profile; PETS costs ~8 min a run at ci on one core (3 seeds in all five
+#: scenarios: ~2 h of core time, two runs sharing the 2 cores; the tables' longest part)
 _SEEDS = {"ci": range(3), "quick": range(3), "paper": range(5)}
 _PETS_SEEDS = {"ci": range(3), "quick": range(1), "paper": range(3)}
 #: what CI's `make regress` re-runs (and `make update-reference` records): the ci tables cut
-#: to fit CI's 30 minutes on 2 cores next to the tests: seeds 0–1 (PETS: seed 0, ~14 min), the
+#: to fit CI's 30 minutes on 2 cores next to the tests: seeds 0–1 (PETS: seed 0, ~8 min), the
 #: learners (PO4AO ~3 min a run) at mag0 only
 REGRESS_SEEDS = range(2)
 REGRESS_LEARNER_SEEDS = {"pets": range(1)}
@@ -27,7 +27,7 @@ REGRESS_LEARNER_SCENARIOS = {"pets": ("mag0",), "po4ao": ("mag0",)}
 #: table rows beyond the controllers' defaults, per profile: (controller, settings), each on
 #: the controller's seeds in every scenario, named by :func:`row_name`. PETS with the paper's
 #: §5 linear alternative ("a much simpler linear model, e.g., an autoregressive model")
-#: separates the planner from the network (issue 22); 15 more PETS runs, ~13 min each on one core
+#: separates the planner from the network (issue 22); 15 more PETS runs
 VARIANTS = {"ci": (("pets", {"model": "linear"}),)}
 #: controllers whose runs at a profile need a GPU: PETS at paper size plans 1.1–4.6 s a step on
 #: 2 CPU cores (docs/PERFORMANCE.md), 6–21 h for its 16 000 frames and 20 retrainings

@@ -4,7 +4,8 @@ straightforward reference, measured in the same run on the same inputs.
 448 actuators on the 24 × 24 grid, horizon 2, float32, an untrained ensemble of 3 with the
 controller's layers (linear skip included; latency does not depend on the weights), at the
 paper's settings (2000 particles, 2001 as a multiple of the 3 members, 200 elites, 20
-iterations) and the ``quick`` profile's (1200 / 40 / 10); ``compiled`` with ``controller.compile`` and ``cpu kernel`` with ``controller.cpu_kernel``
+iterations) and the ``quick`` profile's (1200 / 40 / 10), and on the ``ci`` plant's 9 × 9 grid
+at the paper's settings (the ``ci`` profile's); ``compiled`` with ``controller.compile`` and ``cpu kernel`` with ``controller.cpu_kernel``
 (rows left out, with the reason, where they cannot run). CUDA rows appear when a device is
 available.
 
@@ -38,8 +39,9 @@ from ..settings import controller_settings
 __all__ = ["bench_planners", "bench_training", "main"]
 
 
-#: (label, particles, elites, iterations)
-SETTINGS = (("paper 2000/200/20", 2000, 200, 20), ("quick 1200/40/10", 1200, 40, 10))
+#: (label, profile of the actuator grid, particles, elites, iterations)
+SETTINGS = (("paper 2000/200/20", "paper", 2000, 200, 20), ("quick 1200/40/10", "quick", 1200, 40, 10),
+            ("ci 9×9, 2000/200/20", "ci", 2000, 200, 20))
 
 
 def _model() -> ProbabilisticEnsemble:
@@ -145,7 +147,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3, help="timed planning steps per row (CPU)")
     a = ap.parse_args(argv)
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-    print(f"PETS planning latency per step at paper size (448 actuators, ensemble 3, horizon 2), "
+    print(f"PETS planning latency per step at paper size (448 actuators) and ci (9 × 9 grid), ensemble 3, horizon 2, "
           f"torch {torch.__version__}, {torch.get_num_threads()} CPU threads; host: {host()}")
     head = f"{'device':6s} {'settings':28s} {'planner':10s} {'p50 ms':>10s} {'p99 ms':>10s} {'speedup':>8s}"
     print(head)
@@ -155,10 +157,10 @@ def main(argv=None):
         optional = {"compiled": {"compiled": True}, "cpu kernel": {"cpu_kernel": True}}
         why = {"compiled": compile_unavailable(dev),
                "cpu kernel": cpu_kernel_unavailable(cem_settings(PETSSettings(cpu_kernel=True)), dev, _model().shape)}
-        for label, particles, elites, iterations in SETTINGS:
+        for label, profile, particles, elites, iterations in SETTINGS:
             planners = {"reference": (plan_reference, {}), "fast": (plan, {})}
             planners |= {name: (plan, changes) for name, changes in optional.items() if why[name] is None}
-            times = bench_planners(planners, dev, particles, elites, iterations, repeats)
+            times = bench_planners(planners, dev, particles, elites, iterations, repeats, profile)
             for name, t in times.items():
                 speed = f"{np.median(times['reference']) / np.median(t):7.2f}×"
                 print(f"{dev:6s} {label:28s} {name:10s} {1e3 * np.median(t):10.1f} {1e3 * np.percentile(t, 99):10.1f} {speed:>8s}")
