@@ -39,10 +39,11 @@ def demo(scenario: str, profile: str, out: str, seed: int = 0, device: str = "cp
     specs = [RunSpec(scenario, name, profile, seed, device=device) for name in sorted(registry())]
     report = sweep(specs, store.root)  # the runs the store lacks, one per core
     failed = {label for label, _ in report.failed}
+    why = "; ".join(f"{label}: {message}" for label, message in report.failed)
     # a run that failed (PETS at ci without a C++ compiler) leaves its row out, then is the error
     results = {sp.controller: store.get(sp) for sp in specs if sp.label() not in failed}
     if not results:
-        raise AobenchError("demo: every run failed: " + "; ".join(f"{l}: {m}" for l, m in report.failed))
+        raise AobenchError(f"demo: every run failed: {why}")
     rows = [r.summary for r in results.values()]
     table = format_table(rows)
     print(f"{s.name} ({s.description}), profile {profile}, seed {seed}\n{table}")
@@ -69,6 +70,5 @@ def demo(scenario: str, profile: str, out: str, seed: int = 0, device: str = "cp
     plt.close(fig)
     print(f"wrote {out_dir / 'table.txt'}, {out_dir / 'summary.json'}, {out_dir / 'strehl.png'}")
     if report.failed:
-        raise AobenchError(f"demo: {len(report.failed)} run(s) failed, left out of the table: "
-                           + "; ".join(f"{l}: {m}" for l, m in report.failed))
+        raise AobenchError(f"demo: {len(report.failed)} run(s) failed, left out of the table: {why}")
     return rows
