@@ -4,8 +4,8 @@ straightforward reference, measured in the same run on the same inputs.
 448 actuators on the 24 × 24 grid, horizon 2, float32, an untrained ensemble of 3 with the
 controller's layers (linear skip included; latency does not depend on the weights), at the
 paper's settings (2000 particles, 2001 as a multiple of the 3 members, 200 elites, 20
-iterations) and the ``quick`` profile's (1200 / 40 / 10), and on the ``ci`` plant's 9 × 9 grid
-at the paper's settings (the ``ci`` profile's); ``compiled`` with ``controller.compile`` and ``cpu kernel`` with ``controller.cpu_kernel``
+iterations; every profile plans with them), and on the ``ci`` plant's 9 × 9 grid at the same
+settings; ``compiled`` with ``controller.compile`` and ``cpu kernel`` with ``controller.cpu_kernel``
 (rows left out, with the reason, where they cannot run). CUDA rows appear when a device is
 available.
 
@@ -40,8 +40,7 @@ __all__ = ["bench_planners", "bench_training", "main"]
 
 
 #: (label, profile of the actuator grid, particles, elites, iterations)
-SETTINGS = (("paper 2000/200/20", "paper", 2000, 200, 20), ("quick 1200/40/10", "quick", 1200, 40, 10),
-            ("ci 9×9, 2000/200/20", "ci", 2000, 200, 20))
+SETTINGS = (("paper 2000/200/20", "paper", 2000, 200, 20), ("ci 9×9, 2000/200/20", "ci", 2000, 200, 20))
 
 
 def _model() -> ProbabilisticEnsemble:
