@@ -4,6 +4,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 
 from suite.errors import AobenchError
@@ -154,8 +155,9 @@ def cmd_sweep(a):
 
 
 def _names(items, option=None):
-    """Names given space or comma separated; ``option`` names the flag if none is given."""
-    names = [n for item in items for n in item.split(",") if n.strip()]
+    """Names given space or comma separated (a comma inside ``[...]`` separates a row name's
+    settings, ``pets[a=1,b=2]``); ``option`` names the flag if none is given."""
+    names = [n for item in items for n in re.split(r",(?![^\[]*\])", item) if n.strip()]
     if option and not names:
         raise AobenchError(f"{option}: no names given")
     return names

@@ -107,6 +107,12 @@ def test_compare_prints_paired_differences_and_checks_its_arguments(tmp_path):
     assert d["verdict"] == "better"  # no delay, no noise: the bound
     text = aobench("compare", "integrator", "theoretical", "--seeds", "0-1", *store).stdout
     assert "theoretical − integrator" in text and "a rough interval" in text
+    # a table row's name compares that variant: the integrator at gain 0.1, far below its tuned one, loses
+    r = aobench("compare", "integrator", "integrator[gain=0.1]", "--seeds", "0", "--json", *store)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert [row["controller"] for row in out["rows"]] == ["integrator", "integrator[gain=0.1]"]
+    assert out["differences"][0]["delta_strehl_mean"] < 0
     keys = [row["key"] for row in json.loads(aobench("runs", "--json", *store).stdout)][:2]
     r = aobench("compare", "--runs", *keys, "--json", *store)
     assert r.returncode == 0 and len(json.loads(r.stdout)["rows"]) == 2

@@ -201,6 +201,7 @@ def test_regress_runs_computes_only_the_named_controllers_runs(monkeypatch, tmp_
 
 def test_a_variant_row_is_its_own_row_and_the_runs_of_the_same_command_line(monkeypatch):
     from suite.cli import _split_set
+    from suite.errors import AobenchError
     from suite.report import plan
     from suite.sweep import SweepReport
     linear = [sp for sp in plan.table_specs("ci") if sp.settings]
@@ -213,6 +214,12 @@ def test_a_variant_row_is_its_own_row_and_the_runs_of_the_same_command_line(monk
     default = RunSpec(linear[0].scenario, "pets", "ci", linear[0].seed)
     assert default.key() != linear[0].key()
     assert (plan.row_name(default), plan.row_name(linear[0])) == ("pets", "pets[model=linear]")
+    # `aobench compare pets 'pets[model=linear]'` names the same runs
+    assert plan.parse_row_name("pets[model=linear]") == ("pets", linear[0].settings)
+    assert plan.parse_row_name("pets") == ("pets", {})
+    assert plan.parse_row_name("pets[init_std_m=1.2e-6,model=linear]") == ("pets", {"init_std_m": 1.2e-6, "model": "linear"})
+    with pytest.raises(AobenchError, match="expected CONTROLLER"):
+        plan.parse_row_name("pets[model=linear")
 
     class Everything:  # a store that has every run; a run "loads" as its key
         root = "unused"

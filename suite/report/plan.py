@@ -3,10 +3,11 @@
 import dataclasses
 import sys
 
+from ..errors import AobenchError
 from ..store import RunSpec, RunStore
 from ..sweep import sweep
 
-__all__ = ["MAGNITUDES", "MISREGISTERED", "FIGURES", "GPU_RUNS", "VARIANTS", "row_name", "table_specs", "regress_specs", "figure_specs",
+__all__ = ["MAGNITUDES", "MISREGISTERED", "FIGURES", "GPU_RUNS", "VARIANTS", "row_name", "parse_row_name", "table_specs", "regress_specs", "figure_specs",
            "seeds_for", "available", "ensure", "not_run_rows"]
 
 MAGNITUDES = {"mag0": 0, "mag9": 9, "mag10": 10}
@@ -55,6 +56,21 @@ def row_name(spec: RunSpec) -> str:
     if not spec.settings:
         return spec.controller
     return f"{spec.controller}[{','.join(f'{k}={v}' for k, v in sorted(spec.settings.items()))}]"
+
+
+def parse_row_name(text: str) -> tuple[str, dict]:
+    """:func:`row_name`'s inverse: ``"pets[model=linear]"`` → ``("pets", {"model": "linear"})``
+    (values in TOML syntax, bare words strings); a plain name has no settings."""
+    from scenarios import parse_override
+    name, bracket, rest = text.partition("[")
+    if not bracket:
+        return text, {}
+    if not rest.endswith("]") or not rest[:-1].strip():
+        raise AobenchError(f"{text!r}: expected CONTROLLER[KEY=VALUE,...], e.g. pets[model=linear]")
+    settings = {}
+    for item in rest[:-1].split(","):
+        settings.update(parse_override(item))
+    return name, settings
 
 
 def table_specs(profile: str) -> list[RunSpec]:
