@@ -7,7 +7,7 @@ import os
 import re
 import sys
 
-from suite.errors import AobenchError
+from suite.errors import AobenchError, UnknownNameError
 
 __all__ = ["main"]
 
@@ -85,9 +85,10 @@ def _scenario_file(a):
 
 def cmd_run(a):
     from scenarios import load_scenario
-    from suite.store import RunSpec, RunStore
+    from suite.store import RunSpec, RunStore, parse_row_name
     a.scenario, a.controller, path = _scenario_file(a)
     overrides, settings = _split_set(a.set)
+    a.controller, settings = parse_row_name(a.controller, settings)  # `pets[model=linear]`, a table row's name
     seed = a.seed if a.seed is not None else load_scenario(a.scenario, a.profile, list(overrides), path=path).protocol.seed
     spec = RunSpec(a.scenario, a.controller, a.profile, seed=seed,
                    overrides=overrides, settings=settings, frames=a.frames, device=a.device,
@@ -377,9 +378,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_profile(args) -> None:
+    """One error line for an unknown ``--profile`` (or ``runs --profile``), before a command
+    looks anything up by it."""
+    from scenarios import list_profiles
+    for dest in ("profile", "profile_filter"):
+        name = getattr(args, dest, None)
+        if name is not None and name not in list_profiles():
+            raise UnknownNameError("profile", name, list_profiles())
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        _check_profile(args)
         rc = args.func(args)
     except AobenchError as e:
         print(f"aobench: error: {e}", file=sys.stderr)

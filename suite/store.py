@@ -42,7 +42,7 @@ from .errors import AobenchError
 from .version import code_version, controller_source
 
 __all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "default_store_root", "measured_latency_ms",
-           "realtime_frames"]
+           "parse_row_name", "realtime_frames", "row_name"]
 
 RUN_FORMAT = 1
 _HOST = socket.gethostname().replace("-", "_")
@@ -147,6 +147,34 @@ class RunSpec:
 
     def label(self) -> str:
         return f"{self.scenario}/{self.profile}/{self.controller}/seed {self.seed}"
+
+
+def row_name(spec: RunSpec) -> str:
+    """The table row a run belongs to: its controller, with the settings it overrides as
+    ``name[key=value,...]`` (``pets[model=linear]``), so a variant never averages with the default."""
+    if not spec.settings:
+        return spec.controller
+    return f"{spec.controller}[{','.join(f'{k}={v}' for k, v in sorted(spec.settings.items()))}]"
+
+
+def parse_row_name(text: str, base: dict | None = None) -> tuple[str, dict]:
+    """:func:`row_name`'s inverse: ``"pets[model=linear]"`` → ``("pets", {"model": "linear"})``
+    (values in TOML syntax, bare words strings); a plain name has no settings. ``base`` (the
+    ``--set controller.*`` settings) comes under the name's; one setting given both ways
+    with two values is an error."""
+    from scenarios import parse_override
+    name, bracket, rest = text.partition("[")
+    settings = {}
+    if bracket:
+        if not rest.endswith("]") or not rest[:-1].strip():
+            raise AobenchError(f"{text!r}: expected CONTROLLER[KEY=VALUE,...], e.g. pets[model=linear]")
+        for item in rest[:-1].split(","):
+            settings.update(parse_override(item))
+    base = dict(base or {})
+    for k, v in settings.items():
+        if k in base and base[k] != v:
+            raise AobenchError(f"{text!r} and --set controller.{k}={base[k]!r} give {k} two values")
+    return name, {**base, **settings}
 
 
 def measured_latency_ms(ideal: "StoredRun") -> float:

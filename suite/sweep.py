@@ -21,7 +21,7 @@ from tqdm.auto import tqdm
 
 from .config import SEED_LIMIT
 from .errors import AobenchError
-from .store import RunSpec, RunStore
+from .store import RunSpec, RunStore, parse_row_name
 
 __all__ = ["SweepReport", "WorkerDied", "WorkerFailed", "parse_seeds", "expand", "sweep", "BACKENDS"]
 
@@ -45,16 +45,20 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def expand(scenarios, controllers, seeds, profile="ci", **spec_fields) -> list[RunSpec]:
-    """The sweep's runs; names and settings are checked here so a typo fails before anything runs."""
+    """The sweep's runs, scenario × controller × seed. A controller is a name or a table row's
+    ``name[key=value,...]`` (``pets[model=linear]``, on top of ``settings``); names and settings
+    are checked here so a typo fails before anything runs."""
     from controllers.base import get_controller
     from scenarios import load_scenario
     from .settings import controller_settings
+    common = spec_fields.pop("settings", None)
+    rows = [parse_row_name(c, common) for c in controllers]
     for s in scenarios:
         scenario = load_scenario(s, profile, list(spec_fields.get("overrides", ())))
-        for c in controllers:
-            cls = get_controller(c)
-            controller_settings(cls, scenario.controllers.get(c, {}), spec_fields.get("settings", {}))
-    return [RunSpec(s, c, profile, seed, **spec_fields) for s in scenarios for c in controllers for seed in seeds]
+        for name, settings in rows:
+            controller_settings(get_controller(name), scenario.controllers.get(name, {}), settings)
+    return [RunSpec(s, name, profile, seed, settings=settings, **spec_fields) for s in scenarios
+            for name, settings in rows for seed in seeds]
 
 
 def _run_tunings(sp: RunSpec) -> list[tuple]:

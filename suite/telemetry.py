@@ -139,6 +139,8 @@ class TelemetryWriter:
 def _open(path):
     from mcap.reader import make_reader
     path = Path(path)
+    if path.is_dir():
+        raise AobenchError(f"telemetry file {path} is a folder: give a run's telemetry.mcap")
     if not path.is_file():
         raise AobenchError(f"telemetry file {path} does not exist")
     f = open(path, "rb")

@@ -43,6 +43,9 @@ def test_scenarios_lists_the_five_paper_scenarios():
     (("run", "mag0", "integrator", "--set", "plant.wfs.magnitud=9"), "unknown key 'plant.wfs.magnitud'; valid keys:"),
     (("run", "mag0", "integrator", "--set", "protocol.frames=\"many\""), "protocol.frames: expected an integer"),
     (("run", "mag0", "integrator", "--set", "controller.gian=0.3"), "unknown setting 'gian' for controller 'integrator'"),
+    (("report", "tables", "--profile", "huge"), "unknown profile 'huge'; valid choices: ci, paper, quick"),
+    (("scenarios", "--profile", "huge"), "unknown profile 'huge'; valid choices: ci, paper, quick"),
+    (("runs", "--profile", "huge"), "unknown profile 'huge'; valid choices: ci, paper, quick"),
     (("report", "tables", "--skip", "pets"), "--controllers and --skip apply to regress-runs only"),
     (("report", "regress-runs", "--controllers", "pid"), "unknown controller 'pid'"),
 ])
@@ -113,6 +116,15 @@ def test_compare_prints_paired_differences_and_checks_its_arguments(tmp_path):
     out = json.loads(r.stdout)
     assert [row["controller"] for row in out["rows"]] == ["integrator", "integrator[gain=0.1]"]
     assert out["differences"][0]["delta_strehl_mean"] < 0
+    # run and sweep take the row's name too: the very run compare computed, reused
+    for args in (("run", "mag0", "integrator[gain=0.1]", "--seed", "0"),
+                 ("run", "mag0", "integrator", "--seed", "0", "--set", "controller.gain=0.1")):
+        r = aobench(*args, "--json", *store)
+        assert r.returncode == 0 and json.loads(r.stdout)["reused"] is True, r.stderr
+    r = aobench("sweep", "--scenarios", "mag0", "--controllers", "integrator[gain=0.1]", "--seeds", "0", "--json", *store)
+    assert r.returncode == 0 and json.loads(r.stdout)["reused"] == 1, r.stderr
+    r = aobench("run", "mag0", "integrator[gain=0.1]", "--set", "controller.gain=0.2", *store)
+    assert r.returncode == 2 and "give gain two values" in r.stderr
     keys = [row["key"] for row in json.loads(aobench("runs", "--json", *store).stdout)][:2]
     r = aobench("compare", "--runs", *keys, "--json", *store)
     assert r.returncode == 0 and len(json.loads(r.stdout)["rows"]) == 2

@@ -30,3 +30,14 @@ def test_a_failed_run_leaves_the_others_table_and_figure_then_is_the_error(monke
         failed=[("mag0/ci/integrator/seed 0", "boom"), ("mag0/ci/pets/seed 0", reason)]))
     with pytest.raises(AobenchError, match="demo: every run failed: mag0/ci/integrator/seed 0: boom; mag0/ci/pets"):
         demo_module.demo("mag0", "ci", str(tmp_path), store=store)
+
+
+@pytest.mark.parametrize("kwargs,message", [
+    ({"seed": -1}, r"^--seed -1: must be in \[0, 2\^63\)$"),
+    ({"device": "tpu"}, r"^unknown device 'tpu'; valid choices: cpu, cuda$"),
+])
+def test_a_bad_seed_or_device_is_one_error_before_any_run(monkeypatch, tmp_path, kwargs, message):
+    monkeypatch.setattr(demo_module, "sweep", lambda specs, root: pytest.fail("no run may start"))
+    with pytest.raises(AobenchError, match=message):
+        demo_module.demo("mag0", "ci", str(tmp_path / "out"), **kwargs)
+    assert not (tmp_path / "out").exists()

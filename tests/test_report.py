@@ -11,7 +11,8 @@ from suite.report.figures import FIGURE_FILES, draw
 from suite.report.regress import compare, format_diff
 from suite.report.statistics import mean_interval
 from suite.report.tables import _paired, build_tables, check_claims, frames_to_converge, frames_to_pass, write_tables
-from suite.store import RunSpec, RunStore
+from suite.store import RunSpec, RunStore, parse_row_name, row_name
+from suite.sweep import expand
 
 REFERENCE = Path(__file__).resolve().parent.parent / "results" / "reference" / "ci"
 
@@ -213,13 +214,18 @@ def test_a_variant_row_is_its_own_row_and_the_runs_of_the_same_command_line(monk
                                       settings=_split_set(['controller.model="linear"'])[1]).key()
     default = RunSpec(linear[0].scenario, "pets", "ci", linear[0].seed)
     assert default.key() != linear[0].key()
-    assert (plan.row_name(default), plan.row_name(linear[0])) == ("pets", "pets[model=linear]")
-    # `aobench compare pets 'pets[model=linear]'` names the same runs
-    assert plan.parse_row_name("pets[model=linear]") == ("pets", linear[0].settings)
-    assert plan.parse_row_name("pets") == ("pets", {})
-    assert plan.parse_row_name("pets[init_std_m=1.2e-6,model=linear]") == ("pets", {"init_std_m": 1.2e-6, "model": "linear"})
+    assert (row_name(default), row_name(linear[0])) == ("pets", "pets[model=linear]")
+    # `aobench compare pets 'pets[model=linear]'` (and run, sweep) name the same runs
+    assert parse_row_name("pets[model=linear]") == ("pets", linear[0].settings)
+    assert parse_row_name("pets") == ("pets", {})
+    assert parse_row_name("pets[init_std_m=1.2e-6,model=linear]") == ("pets", {"init_std_m": 1.2e-6, "model": "linear"})
+    assert parse_row_name("pets[model=linear]", {"epochs": 5}) == ("pets", {"epochs": 5, "model": "linear"})
+    assert parse_row_name("pets[model=linear]", {"model": "linear"}) == ("pets", {"model": "linear"})
+    with pytest.raises(AobenchError, match="give model two values"):
+        parse_row_name("pets[model=linear]", {"model": "network"})
     with pytest.raises(AobenchError, match="expected CONTROLLER"):
-        plan.parse_row_name("pets[model=linear")
+        parse_row_name("pets[model=linear")
+    assert [sp.key() for sp in expand([linear[0].scenario], ["pets[model=linear]"], [linear[0].seed])] == [linear[0].key()]
 
     class Everything:  # a store that has every run; a run "loads" as its key
         root = "unused"

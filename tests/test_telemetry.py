@@ -173,3 +173,8 @@ def test_the_foxglove_layout_plots_fields_the_telemetry_has():
         assert field in fields[topic], path
     panels = set(layout["configById"])
     assert set(re.findall(r"Plot![a-z]+", json.dumps(layout["layout"]))) == panels
+
+
+def test_a_folder_is_not_a_telemetry_file(tmp_path):
+    with pytest.raises(AobenchError, match="is a folder: give a run's telemetry.mcap"):
+        read_telemetry(tmp_path)

@@ -47,16 +47,12 @@ def _differences(scenario: str, baseline: str, by_seed: dict) -> list[dict]:
 def compare_controllers(controllers, scenarios, seeds, profile: str, store, jobs=None, progress=True) -> dict:
     """Run what is missing (through the store), then {"rows": [...], "differences": [...]}.
     A controller is a name or a table row's ``name[key=value,...]`` (``pets[model=linear]``)."""
-    from .plan import ensure, parse_row_name, row_name
-    from ..store import RunSpec
+    from ..store import row_name
     from ..sweep import expand
+    from .plan import ensure
     if len(controllers) < 2:
         raise AobenchError("compare: give two or more controllers (the first is the baseline)")
-    parsed = [parse_row_name(c) for c in controllers]
-    for name, settings in parsed:  # names and settings checked before anything runs
-        expand(scenarios, [name], seeds, profile, settings=settings)
-    specs = [RunSpec(s, name, profile, seed, settings=settings) for s in scenarios for name, settings in parsed
-             for seed in seeds]
+    specs = expand(scenarios, controllers, seeds, profile)  # names and settings checked before anything runs
     controllers = list(dict.fromkeys(row_name(sp) for sp in specs))  # the names ensure() groups by
     runs = ensure(specs, store, jobs, progress)
     if missing := len(specs) - sum(len(v) for v in runs.values()):

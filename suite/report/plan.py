@@ -3,11 +3,10 @@
 import dataclasses
 import sys
 
-from ..errors import AobenchError
-from ..store import RunSpec, RunStore
+from ..store import RunSpec, RunStore, row_name
 from ..sweep import sweep
 
-__all__ = ["MAGNITUDES", "MISREGISTERED", "FIGURES", "GPU_RUNS", "VARIANTS", "row_name", "parse_row_name", "table_specs", "regress_specs", "figure_specs",
+__all__ = ["MAGNITUDES", "MISREGISTERED", "FIGURES", "GPU_RUNS", "VARIANTS", "table_specs", "regress_specs", "figure_specs",
            "seeds_for", "available", "ensure", "not_run_rows"]
 
 MAGNITUDES = {"mag0": 0, "mag9": 9, "mag10": 10}
@@ -48,29 +47,6 @@ FIGURES = {
 
 def seeds_for(controller: str, profile: str) -> range:
     return (_PETS_SEEDS if controller == "pets" else _SEEDS)[profile]
-
-
-def row_name(spec: RunSpec) -> str:
-    """The table row a run belongs to: its controller, with the settings it overrides as
-    ``name[key=value,...]`` (``pets[model=linear]``), so a variant never averages with the default."""
-    if not spec.settings:
-        return spec.controller
-    return f"{spec.controller}[{','.join(f'{k}={v}' for k, v in sorted(spec.settings.items()))}]"
-
-
-def parse_row_name(text: str) -> tuple[str, dict]:
-    """:func:`row_name`'s inverse: ``"pets[model=linear]"`` → ``("pets", {"model": "linear"})``
-    (values in TOML syntax, bare words strings); a plain name has no settings."""
-    from scenarios import parse_override
-    name, bracket, rest = text.partition("[")
-    if not bracket:
-        return text, {}
-    if not rest.endswith("]") or not rest[:-1].strip():
-        raise AobenchError(f"{text!r}: expected CONTROLLER[KEY=VALUE,...], e.g. pets[model=linear]")
-    settings = {}
-    for item in rest[:-1].split(","):
-        settings.update(parse_override(item))
-    return name, settings
 
 
 def table_specs(profile: str) -> list[RunSpec]:

@@ -13,6 +13,7 @@ from controllers.base import registry  # noqa: E402
 from scenarios import load_scenario  # noqa: E402
 from ..metrics import strehl_per_frame  # noqa: E402
 from ..errors import AobenchError  # noqa: E402
+from ..runner import resolve_device  # noqa: E402
 from ..store import RunSpec, RunStore  # noqa: E402
 from ..sweep import sweep  # noqa: E402
 
@@ -33,10 +34,13 @@ def format_table(rows: list[dict]) -> str:
 def demo(scenario: str, profile: str, out: str, seed: int = 0, device: str = "cpu", store=None) -> list[dict]:
     """Every registered controller on ``scenario`` through the run store (stored runs are reused)."""
     s = load_scenario(scenario, profile)
+    resolve_device(device)  # a bad seed or device is one error line, not one per controller
+    specs = [RunSpec(scenario, name, profile, seed, device=device) for name in sorted(registry())]
+    for sp in specs:
+        sp.config()
     out_dir = Path(out) / f"{scenario}-{profile}"
     out_dir.mkdir(parents=True, exist_ok=True)
     store = store or RunStore()
-    specs = [RunSpec(scenario, name, profile, seed, device=device) for name in sorted(registry())]
     report = sweep(specs, store.root)  # the runs the store lacks, one per core
     failed = {label for label, _ in report.failed}
     why = "; ".join(f"{label}: {message}" for label, message in report.failed)
