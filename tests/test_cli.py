@@ -125,6 +125,11 @@ def test_compare_prints_paired_differences_and_checks_its_arguments(tmp_path):
     assert r.returncode == 0 and json.loads(r.stdout)["reused"] == 1, r.stderr
     r = aobench("run", "mag0", "integrator[gain=0.1]", "--set", "controller.gain=0.2", *store)
     assert r.returncode == 2 and "give gain two values" in r.stderr
+    # the run list names each run's row, so a variant is not mistaken for the default
+    listed = json.loads(aobench("runs", "--controller", "integrator", "--json", *store).stdout)
+    assert sorted(r["row"] for r in listed) == ["integrator", "integrator", "integrator[gain=0.1]"]
+    assert {r["realtime"] for r in listed} == {"off"}
+    assert "integrator[gain=0.1]" in aobench("runs", *store).stdout
     keys = [row["key"] for row in json.loads(aobench("runs", "--json", *store).stdout)][:2]
     r = aobench("compare", "--runs", *keys, "--json", *store)
     assert r.returncode == 0 and len(json.loads(r.stdout)["rows"]) == 2
