@@ -136,10 +136,10 @@ def cmd_runs(a):
     width = min(40, max([12, *(len(r["row"]) for r in rows)]))  # the row name: controller[settings it overrides]
     _print(rows, a.json, lambda rs: "\n".join(
         [f"{'key':16s} {'scenario':10s} {'profile':7s} {'controller':{width}s} {'seed':>4s} {'Strehl':>7s} "
-         f"{'rms nm':>7s} {'stable':>6s} {'p50 ms':>7s}  real time"]
+         f"{'rms nm':>7s} {'stable':>6s} {'p50 ms':>7s} {'threads':>7s}  real time"]
         + [f"{r['key']:16s} {r['scenario']:10s} {r['profile']:7s} {r['row']:{width}s} {r['seed']:4d} "
            f"{r['strehl_h']:7.4f} {r['residual_rms_nm']:7.1f} {str(r['stable']):>6s} {r['latency_ms_p50']:7.3f}"
-           f"  {r['realtime']}" for r in rs] + [f"{len(rs)} runs"]))
+           f" {str(r['threads'] or '?'):>7s}  {r['realtime']}" for r in rs] + [f"{len(rs)} runs"]))
 
 
 def cmd_sweep(a):

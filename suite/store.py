@@ -357,24 +357,24 @@ class RunStore:
         for r in rows:
             r["stable"] = bool(r["stable"])
             r["settings"] = json.loads(r["settings"])
-            r["row"], r["realtime"] = self._row(r)
+            r["row"], r["realtime"], r["threads"] = self._row(r)
         return rows
 
-    def _row(self, r: dict) -> tuple[str, str]:
-        """(table row name, real-time mode) of an index row, from its ``config.json``: the
-        settings the spec overrides (``pets[model=linear]``), and ``off``, ``measured ×X``
-        or ``fixed L ms``."""
+    def _row(self, r: dict) -> tuple[str, str, int | None]:
+        """(table row name, real-time mode, torch threads) of an index row, from its
+        ``config.json``: the settings the spec overrides (``pets[model=linear]``), and
+        ``off``, ``measured ×X`` or ``fixed L ms``."""
         try:
             cfg = json.loads((self.root / r["key"] / "config.json").read_text())
         except (OSError, ValueError):
-            return r["controller"], "?"
+            return r["controller"], "?", None
         name = row_name(RunSpec(r["scenario"], r["controller"], settings=cfg.get("settings") or {}))
         mode = cfg.get("realtime", "off")
         if mode == "measured":
             mode += f" ×{cfg.get('compute_speedup', 1.0):g}"
         elif mode == "fixed":
             mode += f" {cfg.get('latency_ms'):g} ms"
-        return name, mode
+        return name, mode, cfg.get("threads")
 
     # -- runs ----------------------------------------------------------------------------
     @contextlib.contextmanager

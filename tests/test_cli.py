@@ -128,7 +128,7 @@ def test_compare_prints_paired_differences_and_checks_its_arguments(tmp_path):
     # the run list names each run's row, so a variant is not mistaken for the default
     listed = json.loads(aobench("runs", "--controller", "integrator", "--json", *store).stdout)
     assert sorted(r["row"] for r in listed) == ["integrator", "integrator", "integrator[gain=0.1]"]
-    assert {r["realtime"] for r in listed} == {"off"}
+    assert {r["realtime"] for r in listed} == {"off"} and {r["threads"] for r in listed} == {1}
     assert "integrator[gain=0.1]" in aobench("runs", *store).stdout
     keys = [row["key"] for row in json.loads(aobench("runs", "--json", *store).stdout)][:2]
     r = aobench("compare", "--runs", *keys, "--json", *store)
