@@ -154,7 +154,8 @@ def row_name(spec: RunSpec) -> str:
     ``name[key=value,...]`` (``pets[model=linear]``), so a variant never averages with the default."""
     if not spec.settings:
         return spec.controller
-    return f"{spec.controller}[{','.join(f'{k}={v}' for k, v in sorted(spec.settings.items()))}]"
+    toml = lambda v: str(v).lower() if isinstance(v, bool) else str(v)  # noqa: E731  (True → true: parse_row_name reads it back)
+    return f"{spec.controller}[{','.join(f'{k}={toml(v)}' for k, v in sorted(spec.settings.items()))}]"
 
 
 def parse_row_name(text: str, base: dict | None = None) -> tuple[str, dict]:

@@ -219,6 +219,9 @@ def test_a_variant_row_is_its_own_row_and_the_runs_of_the_same_command_line(monk
     assert parse_row_name("pets[model=linear]") == ("pets", linear[0].settings)
     assert parse_row_name("pets") == ("pets", {})
     assert parse_row_name("pets[init_std_m=1.2e-6,model=linear]") == ("pets", {"init_std_m": 1.2e-6, "model": "linear"})
+    kernel = RunSpec("mag0", "pets", settings={"cpu_kernel": True, "init_std_m": 1.2e-6})
+    assert row_name(kernel) == "pets[cpu_kernel=true,init_std_m=1.2e-06]"
+    assert parse_row_name(row_name(kernel)) == ("pets", kernel.settings)  # the name `aobench runs` prints reads back
     assert parse_row_name("pets[model=linear]", {"epochs": 5}) == ("pets", {"epochs": 5, "model": "linear"})
     assert parse_row_name("pets[model=linear]", {"model": "linear"}) == ("pets", {"model": "linear"})
     with pytest.raises(AobenchError, match="give model two values"):
