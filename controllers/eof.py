@@ -90,15 +90,16 @@ class EOF(PredictiveController):
     def install(self, model) -> None:
         f, self.alpha = model
         self.F = f.to(self.dtype)
-        if not self.identified:  # refits come every refresh_frames from the switch
-            self.frames_since_fit = 0
+        if not self.identified:  # refits come every refresh_frames loop frames from the switch
+            self.fit_frame = None
 
     def predict(self, pol: torch.Tensor) -> torch.Tensor:
-        if self.frames_since_fit == self.settings.refresh_frames:  # a refit, as background work
-            self.frames_since_fit = 0
+        if self.fit_frame is None:
+            self.fit_frame = self.frame  # the switch
+        if self.frame - self.fit_frame >= self.settings.refresh_frames:  # a refit, as background work
+            self.fit_frame = self.frame
             window = self.telemetry.last(self.settings.window_frames)
             self.background.submit("refit", lambda: self.identify(window), self.install)
-        self.frames_since_fit += 1
         n = self.settings.history_frames
         x = self.telemetry.last(n).transpose(1, 2).reshape(pol.shape[0], -1)
         return torch.einsum("bmf,bf->bm", self.F, x)

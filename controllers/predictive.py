@@ -3,7 +3,8 @@
 Protocol (the same learning budget as PETS's episodes): for ``identification_frames``
 (0: the whole learning budget, ``protocol.episodes × episode_frames``) the controller
 *is* the integrator with the tuned integrator gain, and records POL telemetry. At the
-end of that window it identifies its model (:meth:`identify`, as background work:
+end of that window (counted in loop frames: a real-time step that skips frames records
+fewer vectors, and still switches on time) it identifies its model (:meth:`identify`, as background work:
 ``controllers.base.Background``) and switches once the model is installed (:meth:`install`:
 at once in the ideal loop); from then on every frame it predicts the turbulence d frames
 ahead (:meth:`predict`) and sends
@@ -97,7 +98,7 @@ class PredictiveController(Controller):
         self.command, self.history = zero, CommandHistory(self.delay, zero)
         self.telemetry = ModalTelemetry(batch, max(n_id, self.telemetry_capacity()), calibration.n_modes,
                                         device, dtype)
-        self.switch_frame, self.identified = None, False
+        self.switch_frame, self.identified, self.asked = None, False, False
 
     def telemetry_capacity(self) -> int:
         """Frames of POL telemetry the controller needs to keep (≥ identification_frames)."""
@@ -120,9 +121,11 @@ class PredictiveController(Controller):
         self.telemetry.append(pol)
         if self.identified and self.switch_frame is None:
             self.switch_frame = obs.frame  # the first frame on the installed model
+        self.frame = obs.frame
         if self.switch_frame is None:
             v = self.command - self.integrator_gain * (obs.slopes @ self.C.T)
-            if self.telemetry.count == self.identification_frames:
+            if not self.asked and obs.frame + 1 >= self.identification_frames:  # the window's last frame
+                self.asked = True
                 snapshot = self.telemetry.last(self.identification_frames)
                 self.background.submit("identification", lambda: self.identify(snapshot), self._switch,
                                        next_frame=True)  # this frame's command is the integrator's

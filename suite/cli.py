@@ -169,8 +169,8 @@ def cmd_report(a):
     from suite import report
     from suite.store import RunStore
     store = RunStore(a.store)
-    if a.stored_only and a.what not in ("tables", "figures", *report.FIGURES):
-        raise AobenchError(f"--stored-only applies to tables and figures, not to {a.what}")
+    if a.stored_only and a.what not in ("tables", "figures", "realtime", "fig8", *report.FIGURES):
+        raise AobenchError(f"--stored-only applies to tables, figures, realtime and fig8, not to {a.what}")
     if (a.controllers or a.skip) and a.what != "regress-runs":
         raise AobenchError(f"--controllers and --skip apply to regress-runs only, not to {a.what}")
     if a.what == "tables":
@@ -183,13 +183,17 @@ def cmd_report(a):
             print("\nnot in the tables:\n" + markdown_table(t["not_run"]))
         print(f"wrote {a.out or f'results/tables/{a.profile}'}/")
     elif a.what in ("realtime", "fig8"):
-        from suite.report.realtime import draw_fig8, make_realtime_table
+        from suite.report.realtime import draw_fig8, make_realtime_table, not_run_lines
         if a.what == "fig8":
-            print(f"wrote {draw_fig8(a.profile, a.out, store, a.jobs)}")
+            path, missing = draw_fig8(a.profile, a.out, store, a.jobs, stored_only=a.stored_only)
         else:
             from suite.report.tables import markdown_table
-            print(markdown_table(make_realtime_table(a.profile, a.out, store, a.jobs)))
-            print(f"wrote {a.out or f'results/tables/{a.profile}'}/realtime.csv")
+            rows, missing = make_realtime_table(a.profile, a.out, store, a.jobs, stored_only=a.stored_only)
+            print(markdown_table(rows))
+            path = f"{a.out or f'results/tables/{a.profile}'}/realtime.csv"
+        if missing:
+            print("\nleft out:\n" + "\n".join(not_run_lines(missing)))
+        print(f"wrote {path}")
     elif a.what in ("figures", *report.FIGURES):
         figs = list(report.FIGURES) if a.what == "figures" else [a.what]
         for p in report.make_figures(figs, a.profile, a.out, store, a.jobs, stored_only=a.stored_only):

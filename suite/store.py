@@ -390,6 +390,13 @@ class RunStore:
             finally:
                 fcntl.flock(f, fcntl.LOCK_UN)
 
+    def stored_threads(self, spec: RunSpec) -> list[int]:
+        """The other torch thread counts at which the store holds ``spec``'s complete run,
+        fewest first (a 2-thread paper-size PETS run, where the tables ask for 1 thread)."""
+        counts = {r["threads"] for r in self.query(spec.scenario, spec.controller, spec.profile)}
+        return [t for t in sorted(c for c in counts if isinstance(c, int) and c != spec.threads)
+                if self.has(replace(spec, threads=t))]
+
     def has(self, spec: RunSpec) -> bool:
         """Whether the store holds the complete run of ``spec``."""
         p = self.root / spec.key()

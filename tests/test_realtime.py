@@ -111,6 +111,12 @@ def test_a_late_identification_switches_exactly_k_frames_later(controller):
         assert r.summary["background_jobs"]["identification"] == 1
         assert controller == "lqg" or r.summary["background_jobs"]["refit"] >= 2
     assert switch == {0: 60, 1: 61, 4: 64}
+    # a slow step (called every other frame) identifies when the 60 frames are over, not
+    # after 60 calls; it switches at its next call and refits every 50 frames, not calls
+    r = run(s, controller, frames=100, settings=settings, progress=False, realtime_delay_frames=1,
+            background_frames={"identification": 0, "refit": 0})
+    assert r.summary["switch_frame"] == 62 and r.summary["background_jobs"]["identification"] == 1
+    assert controller == "lqg" or r.summary["background_jobs"]["refit"] == 2  # frames 112 and 162
 
 
 def test_the_schedule_holds_the_last_command_while_busy():
@@ -168,7 +174,13 @@ def test_the_real_time_table_and_fig8_from_stored_runs(tmp_path, monkeypatch):
     monkeypatch.setattr(rt, "SPEEDUPS", (1.0, 10.0))
     monkeypatch.setattr(rt, "seeds_for", lambda c, p: range(1))
     store = RunStore(tmp_path / "store")
-    (row,) = rt.make_realtime_table("ci", tmp_path / "tables", store, jobs=1, progress=False)
+    # from an empty store with --stored-only: nothing runs, every run is listed as left out
+    rows, missing = rt.make_realtime_table("ci", tmp_path / "tables", store, jobs=1, progress=False, stored_only=True)
+    assert rows == [] and [sp.realtime for sp in missing] == ["off", "measured"] and store.query() == []
+    assert "- mag0 integrator seed 0, ideal: not run yet (--stored-only)" in \
+        (tmp_path / "tables" / "realtime.md").read_text()
+    ((row,), missing) = rt.make_realtime_table("ci", tmp_path / "tables", store, jobs=1, progress=False)
+    assert missing == [] and "Left out" not in (tmp_path / "tables" / "realtime.md").read_text()
     assert row["strehl_realtime"] == row["strehl_ideal"] and row["realtime_delay_frames"] == 0  # 0.05 ms steps
     # one extra frame (4 ms) costs the integrator more than 0.01 of Strehl at ci: its budget is the frame
     slow = store.load(rt.realtime_specs("ci")["budget"][0].key())
@@ -176,5 +188,8 @@ def test_the_real_time_table_and_fig8_from_stored_runs(tmp_path, monkeypatch):
     assert row["latency_budget_ms"] == (2.0 if slow.summary["strehl_h"] < row["strehl_ideal"] - 0.01 else 4.0)
     assert "latency_budget_ms" in (tmp_path / "tables" / "realtime.md").read_text()
     assert row["strehl_by_latency_ms"].split()[0] == f"4:{slow.summary['strehl_h']:.4f}"
-    path = rt.draw_fig8("ci", tmp_path / "figures", store, jobs=1, progress=False)
-    assert path.name == "fig8_strehl_vs_speedup.png" and path.stat().st_size > 10_000
+    # the theoretical bound's ideal run is not stored yet: --stored-only draws without it and says so
+    assert [(sp.controller, sp.realtime) for sp in rt.draw_fig8("ci", tmp_path / "f2", store, stored_only=True)[1]] \
+        == [("theoretical", "off")]
+    path, missing = rt.draw_fig8("ci", tmp_path / "figures", store, jobs=1, progress=False)
+    assert path.name == "fig8_strehl_vs_speedup.png" and path.stat().st_size > 10_000 and missing == []

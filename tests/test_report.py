@@ -250,6 +250,10 @@ class _Stored:
     def has(self, sp):
         return sp.key() in self.keys
 
+    def stored_threads(self, sp):
+        import dataclasses
+        return [t for t in range(1, 5) if t != sp.threads and dataclasses.replace(sp, threads=t).key() in self.keys]
+
 
 def test_a_gpu_run_runs_on_cuda_reads_a_stored_run_or_is_listed_as_needing_a_gpu():
     import dataclasses
@@ -281,3 +285,26 @@ def test_the_tables_list_what_they_leave_out(monkeypatch, tmp_path):
     assert "| mag0 | pets | 0-2 | 3 | needs a GPU |" in (tmp_path / "summary.md").read_text()
     assert (tmp_path / "not_run.csv").read_text().count("\n") == 4
     assert not_run_rows([]) == []
+
+
+def test_a_run_stored_at_another_thread_count_stands_in_and_is_listed(monkeypatch, tmp_path):
+    import dataclasses
+
+    import suite.report as report
+    from suite.report.plan import available
+    pets = RunSpec("mag0", "pets", "quick", 0)
+    two = dataclasses.replace(pets, threads=2)
+    integ = RunSpec("mag0", "integrator", "quick", 0)
+    store = _Stored(two, integ)
+    assert available([pets, integ], store, stored_only=True) == ([two, integ], [])
+    assert available([pets], store, stored_only=True, stand_ins=False) == ([], [(pets, "not run yet (--stored-only)")])
+    assert available([pets], _Stored(pets, two), stored_only=True) == ([pets], [])  # the asked run first
+    paper = RunSpec("mag0", "pets", "paper", 0)  # a GPU run made by hand on 2 CPU threads
+    assert available([paper], _Stored(dataclasses.replace(paper, threads=2)), cuda=False) == \
+        ([dataclasses.replace(paper, threads=2)], [])
+    monkeypatch.setattr(report, "ensure", lambda specs, store, jobs, progress: {})
+    t = report.make_tables("quick", tmp_path, store, specs=[pets, integ], stored_only=True, progress=False)
+    assert t["stand_in"] == [{"scenario": "mag0", "controller": "pets", "seed": 0, "threads": 2}]
+    assert "| mag0 | pets | 0 | 2 |" in (tmp_path / "summary.md").read_text()
+    t = report.make_tables("quick", tmp_path, store, specs=[integ], stored_only=True, progress=False)
+    assert "stand_in" not in t

@@ -80,6 +80,17 @@ def test_the_index_follows_the_folders_and_dead_temporaries_go(tmp_path):
     assert not dead.exists() and store.query() == []
 
 
+def test_stored_threads_names_the_other_thread_counts_a_spec_is_stored_at(tmp_path):
+    import dataclasses
+    store = RunStore(tmp_path)
+    store.get(dataclasses.replace(SPEC, threads=2), progress=False)
+    store.get(RunSpec("mag0", "integrator", "ci", seed=1, settings={"gain": 0.4}, frames=60, threads=3), progress=False)
+    assert store.stored_threads(SPEC) == [2]  # seed 1's 3-thread run is another spec
+    assert store.stored_threads(dataclasses.replace(SPEC, threads=2)) == []
+    store.get(SPEC, progress=False)
+    assert store.stored_threads(dataclasses.replace(SPEC, threads=2)) == [1]
+
+
 def test_runs_cli_lists_and_filters(tmp_path, capsys):
     from suite.cli import main
     RunStore(tmp_path).get(SPEC, progress=False)

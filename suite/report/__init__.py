@@ -12,7 +12,7 @@ from pathlib import Path
 from ..errors import AobenchError
 from ..store import RunStore
 from .figures import FIGURE_FILES, draw
-from .plan import FIGURES, available, ensure, figure_specs, not_run_rows, regress_specs, table_specs
+from .plan import FIGURES, available, ensure, figure_specs, not_run_rows, regress_specs, stand_in_rows, table_specs
 from .regress import compare, format_diff
 from .tables import TABLES, build_tables, read_table, write_tables
 
@@ -33,13 +33,17 @@ def make_figures(figures, profile: str, out_dir=None, store=None, jobs=None, pro
 
 
 def make_tables(profile: str, out_dir=None, store=None, jobs=None, progress=True, command="make tables",
-                specs=None, stored_only=False) -> dict:
+                specs=None, stored_only=False, stand_ins=True) -> dict:
     """Run what the tables need (``specs``, default :func:`table_specs`; with ``stored_only``
     nothing runs), write ``<out_dir>/*.csv`` and ``summary.md``; the tables, with
-    ``not_run``: the runs left out and why (:func:`suite.report.plan.available`)."""
+    ``not_run``: the runs left out and why, and ``stand_in`` (only when there is one): runs
+    read at another thread count (:func:`suite.report.plan.available`)."""
     store = store or RunStore()
-    keep, left = available(specs if specs is not None else table_specs(profile), store, stored_only)
+    keep, left = available(specs if specs is not None else table_specs(profile), store, stored_only,
+                           stand_ins=stand_ins)
     tables = {**build_tables(ensure(keep, store, jobs, progress)), "not_run": not_run_rows(left)}
+    if stand_in_rows(keep):
+        tables["stand_in"] = stand_in_rows(keep)
     from .tables import check_claims
     write_tables(tables, out_dir or f"results/tables/{profile}", profile, command)
     return {**tables, "claims": check_claims(tables)}
@@ -58,7 +62,7 @@ def update_reference(profile: str, reference_dir=None, store=None, jobs=None, pr
     """Rewrite the references from the runs of :func:`regress_specs` (after an intended change)."""
     out = Path(reference_dir or f"results/reference/{profile}")
     make_tables(profile, out, store, jobs, progress, command=f"make update-reference PROFILE={profile}",
-                specs=regress_specs(profile))
+                specs=regress_specs(profile), stand_ins=False)
     return out
 
 
@@ -83,7 +87,7 @@ def regress(profile: str, reference_dir=None, store=None, jobs=None, progress=Tr
     regressed rows alone: what a log's last lines should show)."""
     reference = read_tables(reference_dir or f"results/reference/{profile}")
     new = make_tables(profile, f"results/tables/{profile}-regress", store, jobs, progress,
-                      command=f"make regress PROFILE={profile}", specs=regress_specs(profile))
+                      command=f"make regress PROFILE={profile}", specs=regress_specs(profile), stand_ins=False)
     rows = compare(reference, new)
     moved = [r for r in rows if r["verdict"].startswith("REGRESSED")]
     return not moved, format_diff(rows), format_diff(moved) if moved else ""

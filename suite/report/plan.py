@@ -7,7 +7,7 @@ from ..store import RunSpec, RunStore, row_name
 from ..sweep import sweep
 
 __all__ = ["MAGNITUDES", "MISREGISTERED", "FIGURES", "GPU_RUNS", "VARIANTS", "table_specs", "regress_specs", "figure_specs",
-           "seeds_for", "available", "ensure", "not_run_rows"]
+           "seeds_for", "available", "stand_in", "ensure", "not_run_rows", "stand_in_rows"]
 
 MAGNITUDES = {"mag0": 0, "mag9": 9, "mag10": 10}
 MISREGISTERED = {"mag0-mr14": 14, "mag0-mr28": 28}
@@ -71,13 +71,24 @@ def figure_specs(figure: str, profile: str) -> list[RunSpec]:
             for seed in (seeds_for(c, profile) if figure == "fig4" else (0,))]
 
 
+def stand_in(sp: RunSpec, store: RunStore) -> RunSpec:
+    """``sp``, or where only a run at another thread count is stored, that run: the same
+    method and seed, its float sums in another order (the tables list its threads)."""
+    if store.has(sp):
+        return sp
+    others = store.stored_threads(sp)
+    return dataclasses.replace(sp, threads=others[0]) if others else sp
+
+
 def available(specs: list[RunSpec], store: RunStore, stored_only: bool = False,
-              cuda: bool | None = None) -> tuple[list[RunSpec], list[tuple[RunSpec, str]]]:
+              cuda: bool | None = None, stand_ins: bool = True) -> tuple[list[RunSpec], list[tuple[RunSpec, str]]]:
     """The specs to run or read, and those left out with the reason. A run of :data:`GPU_RUNS`
     runs on CUDA where there is one; without, its stored CUDA run is read, or else a stored
     CPU run of the same spec (made by hand, e.g. ``aobench run mag0 pets --profile paper``),
-    or it is left out as "needs a GPU". ``stored_only``: nothing runs; what is not stored
-    is left out as "not run yet"."""
+    or it is left out as "needs a GPU". With ``stand_ins``, a run stored only at another
+    thread count (``--threads 2``) is read instead of computing the asked one
+    (:func:`stand_in`; the regression compares exact keys and passes False).
+    ``stored_only``: nothing runs; what is not stored is left out as "not run yet"."""
     if cuda is None:
         import torch
         cuda = torch.cuda.is_available()
@@ -87,14 +98,23 @@ def available(specs: list[RunSpec], store: RunStore, stored_only: bool = False,
             on_gpu = dataclasses.replace(sp, device="cuda")
             if cuda or store.has(on_gpu):
                 sp = on_gpu
-            elif not store.has(sp):
+            elif not store.has(sp) and not (stand_ins and store.stored_threads(sp)):
                 left.append((on_gpu, NEEDS_GPU))
                 continue
+        if stand_ins:
+            sp = stand_in(sp, store)
         if stored_only and not store.has(sp):
             left.append((sp, NOT_RUN_YET))
         else:
             keep.append(sp)
     return keep, left
+
+
+def stand_in_rows(keep: list[RunSpec], threads: int = 1) -> list[dict]:
+    """The runs of ``keep`` read at another thread count than the tables ask (``threads``):
+    scenario, controller, seed, threads."""
+    return [{"scenario": sp.scenario, "controller": row_name(sp), "seed": sp.seed, "threads": sp.threads}
+            for sp in keep if sp.threads != threads]
 
 
 def not_run_rows(left: list[tuple[RunSpec, str]]) -> list[dict]:

@@ -28,7 +28,7 @@ from .plan import CONTROLLERS, seeds_for
 from .tables import csv_text, first_loop, markdown_table
 
 __all__ = ["SCENARIOS", "SPEEDUPS", "BUDGET_FRAMES", "BUDGET_TOLERANCE", "realtime_specs", "fig8_specs",
-           "make_realtime_table", "draw_fig8"]
+           "make_realtime_table", "draw_fig8", "not_run_lines"]
 
 SCENARIOS = ("mag0", "mag10")
 SPEEDUPS = (1.0, 10.0, 100.0, 1000.0)
@@ -64,12 +64,26 @@ def fig8_specs(profile: str) -> list[RunSpec]:
             for c in CONTROLLERS for x in (*SPEEDUPS, None) if c in REALTIME_CONTROLLERS or x is None]
 
 
-def _runs(specs, store: RunStore, jobs, progress) -> dict[str, object]:
-    """Compute what is missing; {key: StoredRun} of the runs that exist."""
-    report = sweep(specs, store.root, jobs=jobs, progress=progress)
-    for label, msg in report.failed:
-        print(f"aobench: run failed, left out of the report: {label}: {msg}", file=sys.stderr)
+def _runs(specs, store: RunStore, jobs, progress, stored_only=False, missing=None) -> dict[str, object]:
+    """Compute what is missing (nothing with ``stored_only``: what is not stored is appended to
+    ``missing``); {key: StoredRun} of the runs that exist."""
+    if not stored_only:
+        report = sweep(specs, store.root, jobs=jobs, progress=progress)
+        for label, msg in report.failed:
+            print(f"aobench: run failed, left out of the report: {label}: {msg}", file=sys.stderr)
+    if stored_only and missing is not None:
+        missing += [sp for sp in specs if not store.has(sp)]
     return {sp.key(): store.load(sp.key()) for sp in specs if store.has(sp)}
+
+
+def not_run_lines(missing: list[RunSpec]) -> list[str]:
+    """One line per left-out run: scenario, controller, seed and real-time mode."""
+    def mode(sp):
+        if sp.realtime == "fixed":
+            return f"fixed {sp.latency_ms:g} ms"
+        return f"measured ×{sp.compute_speedup:g}" if sp.realtime == "measured" else "ideal"
+    return [f"- {sp.scenario} {sp.controller} seed {sp.seed}, {mode(sp)}: not run yet (--stored-only)"
+            for sp in missing]
 
 
 def _delay(ideal, spec: RunSpec, frame_ms: float) -> int:
@@ -101,17 +115,20 @@ def _strehl(runs) -> float | None:
     return float(np.mean([first_loop(r.summary["strehl_h"]) for r in runs])) if runs else None
 
 
-def make_realtime_table(profile: str, out_dir=None, store=None, jobs=None, progress=True) -> list[dict]:
-    """Run what is missing, write ``<out_dir>/realtime.{csv,md}``; the rows."""
+def make_realtime_table(profile: str, out_dir=None, store=None, jobs=None, progress=True,
+                        stored_only=False) -> tuple[list[dict], list[RunSpec]]:
+    """Run what is missing (nothing with ``stored_only``), write ``<out_dir>/realtime.{csv,md}``;
+    the rows, and the runs left out (``stored_only``: not stored; the md lists them)."""
     store = store or RunStore()
     specs = realtime_specs(profile)
+    missing = []
     # the ideal runs first: every measured run reads its ideal run's latency
-    have = _runs(specs["ideal"], store, jobs, progress)
+    have = _runs(specs["ideal"], store, jobs, progress, stored_only, missing)
     dt = _frame_ms(profile)
     # a budget needs a stable ideal run to stay close to (PETS diverges at mag10 at ci)
     budget = [sp for sp in specs["budget"] if (ideal := have.get(sp.ideal().key())) is not None
               and bool(first_loop(ideal.summary["stable"]))]
-    have.update(_runs(_needed(specs["measured"], have, dt) + budget, store, jobs, progress))
+    have.update(_runs(_needed(specs["measured"], have, dt) + budget, store, jobs, progress, stored_only, missing))
     rows = []
     for s in SCENARIOS:
         for c in REALTIME_CONTROLLERS:
@@ -145,26 +162,33 @@ def make_realtime_table(profile: str, out_dir=None, store=None, jobs=None, progr
     out = Path(out_dir or f"results/tables/{profile}")
     out.mkdir(parents=True, exist_ok=True)
     (out / "realtime.csv").write_text(csv_text(rows))
+    command = f"aobench report realtime --profile {profile} --stored-only" if stored_only \
+        else f"make realtime PROFILE={profile}"
     (out / "realtime.md").write_text("\n".join([
         f"# Real-time mode, `{profile}` profile", "",
-        f"Made by `make realtime PROFILE={profile}` from the run store. `strehl_realtime`: a step costs the ideal "
+        f"Made by `{command}` from the run store. `strehl_realtime`: a step costs the ideal "
         f"run's p99 act() time, ⌈L/Δt⌉ − 1 extra frames (Δt = {dt:g} ms); `latency_budget_ms`: the largest step "
         f"time of the grid (k + 1)·Δt, k = {', '.join(map(str, BUDGET_FRAMES))}, within {BUDGET_TOLERANCE} of the "
-        "ideal Strehl (seed 0); `strehl_by_latency_ms`: that grid's runs, L:Strehl.", "", markdown_table(rows), ""]))
-    return rows
+        "ideal Strehl (seed 0); `strehl_by_latency_ms`: that grid's runs, L:Strehl.", "", markdown_table(rows), "",
+        *(["Left out of the table:", "", *not_run_lines(missing), ""] if missing else [])]))
+    return rows, missing
 
 
-def draw_fig8(profile: str, out_dir=None, store=None, jobs=None, progress=True) -> Path:
-    """Strehl against compute speed-up on mag0, seed 0; the PNG's path."""
+def draw_fig8(profile: str, out_dir=None, store=None, jobs=None, progress=True,
+              stored_only=False) -> tuple[Path, list[RunSpec]]:
+    """Strehl against compute speed-up on mag0, seed 0; the PNG's path, and the runs left
+    out (``stored_only``: not stored, their points not drawn)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from .figures import COLORS
     store = store or RunStore()
     specs = fig8_specs(profile)
-    have = _runs([sp for sp in specs if sp.realtime == "off"], store, jobs, progress)
+    missing = []
+    have = _runs([sp for sp in specs if sp.realtime == "off"], store, jobs, progress, stored_only, missing)
     dt = _frame_ms(profile)
-    have.update(_runs(_needed([sp for sp in specs if sp.realtime != "off"], have, dt), store, jobs, progress))
+    have.update(_runs(_needed([sp for sp in specs if sp.realtime != "off"], have, dt), store, jobs, progress,
+                      stored_only, missing))
     xs = [*SPEEDUPS, SPEEDUPS[-1] * 10]  # the last point: ideal
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for c in CONTROLLERS:
@@ -194,4 +218,4 @@ def draw_fig8(profile: str, out_dir=None, store=None, jobs=None, progress=True) 
     path = out / "fig8_strehl_vs_speedup.png"
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
-    return path
+    return path, missing

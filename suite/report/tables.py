@@ -197,7 +197,7 @@ def write_tables(tables: dict, out_dir, profile: str, command: str) -> list[Path
         p.write_text(csv_text(rows))
         paths.append(p)
     md = [f"# Result tables, `{profile}` profile", "", f"Made by `{command}` from the run store.", ""]
-    order = sorted(tables, key=lambda n: (n != "strehl", n != "not_run"))  # what is missing right under the Strehl
+    order = sorted(tables, key=lambda n: (n != "strehl", n != "not_run", n != "stand_in"))  # what is missing right under the Strehl
     for name, rows in {**{n: tables[n] for n in order}, "claims": claims}.items():
         text = "every planned run is in the tables" if name == "not_run" and not rows else markdown_table(rows)
         md += [f"## {name}", "", text, ""]
