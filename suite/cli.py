@@ -181,6 +181,8 @@ def cmd_report(a):
         print(markdown_table(t["strehl"]) + "\n\n" + markdown_table(t["claims"]))
         if t["not_run"]:
             print("\nnot in the tables:\n" + markdown_table(t["not_run"]))
+        if t.get("stand_in"):
+            print("\nread at another thread count (stand_in.csv):\n" + markdown_table(t["stand_in"]))
         print(f"wrote {a.out or f'results/tables/{a.profile}'}/")
     elif a.what in ("realtime", "fig8"):
         from suite.report.realtime import draw_fig8, make_realtime_table, not_run_lines
