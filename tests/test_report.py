@@ -308,3 +308,17 @@ def test_a_run_stored_at_another_thread_count_stands_in_and_is_listed(monkeypatc
     assert "| mag0 | pets | 0 | 2 |" in (tmp_path / "summary.md").read_text()
     t = report.make_tables("quick", tmp_path, store, specs=[integ], stored_only=True, progress=False)
     assert "stand_in" not in t
+    # aobench compare reads it too, and says so
+    from types import SimpleNamespace
+
+    from suite.report import plan
+    from suite.report.comparison import compare_controllers, format_comparison
+    from suite.sweep import SweepReport
+    strehl = {two.key(): 0.815, integ.key(): 0.808}
+    store.root = "unused"
+    store.load = lambda key: SimpleNamespace(summary={"seed": 0, "strehl_h": strehl[key], "residual_rms_nm": 90.0,
+                                                      "latency_ms_p50": 1.0})
+    monkeypatch.setattr(plan, "sweep", lambda *a, **k: SweepReport())
+    result = compare_controllers(["integrator", "pets"], ["mag0"], [0], "quick", store, progress=False)
+    assert [r["strehl_h"] for r in result["rows"]] == [0.808, 0.815]
+    assert "(mag0 pets seed 0: the stored 2-thread run)" in format_comparison(result)

@@ -45,15 +45,18 @@ def _differences(scenario: str, baseline: str, by_seed: dict) -> list[dict]:
 
 
 def compare_controllers(controllers, scenarios, seeds, profile: str, store, jobs=None, progress=True) -> dict:
-    """Run what is missing (through the store), then {"rows": [...], "differences": [...]}.
-    A controller is a name or a table row's ``name[key=value,...]`` (``pets[model=linear]``)."""
+    """Run what is missing (through the store), then {"rows": [...], "differences": [...],
+    "stand_ins": [...]}. A controller is a name or a table row's ``name[key=value,...]``
+    (``pets[model=linear]``); a run stored only at another thread count is read instead of
+    computed (:func:`suite.report.plan.stand_in`) and listed."""
     from ..store import row_name
     from ..sweep import expand
-    from .plan import ensure
+    from .plan import ensure, stand_in, stand_in_rows
     if len(controllers) < 2:
         raise AobenchError("compare: give two or more controllers (the first is the baseline)")
     specs = expand(scenarios, controllers, seeds, profile)  # names and settings checked before anything runs
     controllers = list(dict.fromkeys(row_name(sp) for sp in specs))  # the names ensure() groups by
+    specs = [stand_in(sp, store) for sp in specs]
     runs = ensure(specs, store, jobs, progress)
     if missing := len(specs) - sum(len(v) for v in runs.values()):
         raise AobenchError(f"compare: {missing} of {len(specs)} runs failed (listed above); nothing compared")
@@ -63,7 +66,7 @@ def compare_controllers(controllers, scenarios, seeds, profile: str, store, jobs
         rows += [_row(s, c, list(by_seed[c].values())) for c in controllers if by_seed[c]]
         if by_seed[controllers[0]]:
             diffs += _differences(s, controllers[0], {c: v for c, v in by_seed.items() if v})
-    return {"rows": rows, "differences": diffs}
+    return {"rows": rows, "differences": diffs, "stand_ins": stand_in_rows(specs)}
 
 
 def compare_runs(keys, store) -> dict:
@@ -101,4 +104,6 @@ def format_comparison(result: dict) -> str:
             note = " < 5: a rough interval" if d["few_seeds"] and d["n"] >= 2 else ""
             lines.append(f"{d['scenario']:10s} {d['controller']} − {d['baseline']}: {d['delta_strehl_mean']:+.4f}"
                          f"{interval} (n = {d['n']}{note}): {d['verdict']}")
+    for r in result.get("stand_ins", []):
+        lines.append(f"({r['scenario']} {r['controller']} seed {r['seed']}: the stored {r['threads']}-thread run)")
     return "\n".join(lines)
