@@ -41,7 +41,7 @@ import numpy as np
 from .errors import AobenchError
 from .version import code_version, controller_source
 
-__all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "default_store_root", "measured_latency_ms",
+__all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "default_store_root", "measured_latency_ms", "realtime_label",
            "parse_row_name", "realtime_frames", "row_name"]
 
 RUN_FORMAT = 1
@@ -156,6 +156,13 @@ def row_name(spec: RunSpec) -> str:
         return spec.controller
     toml = lambda v: str(v).lower() if isinstance(v, bool) else str(v)  # noqa: E731  (True → true: parse_row_name reads it back)
     return f"{spec.controller}[{','.join(f'{k}={toml(v)}' for k, v in sorted(spec.settings.items()))}]"
+
+
+def realtime_label(mode: str, compute_speedup: float = 1.0, latency_ms: float | None = None) -> str:
+    """A run's real-time mode in words: ``off``, ``measured ×X`` or ``fixed L ms``."""
+    if mode == "measured":
+        return f"measured ×{compute_speedup:g}"
+    return f"fixed {latency_ms:g} ms" if mode == "fixed" else mode
 
 
 def parse_row_name(text: str, base: dict | None = None) -> tuple[str, dict]:
@@ -370,12 +377,8 @@ class RunStore:
         except (OSError, ValueError):
             return r["controller"], "?", None
         name = row_name(RunSpec(r["scenario"], r["controller"], settings=cfg.get("settings") or {}))
-        mode = cfg.get("realtime", "off")
-        if mode == "measured":
-            mode += f" ×{cfg.get('compute_speedup', 1.0):g}"
-        elif mode == "fixed":
-            mode += f" {cfg.get('latency_ms'):g} ms"
-        return name, mode, cfg.get("threads")
+        return name, realtime_label(cfg.get("realtime", "off"), cfg.get("compute_speedup", 1.0),
+                                    cfg.get("latency_ms")), cfg.get("threads")
 
     # -- runs ----------------------------------------------------------------------------
     @contextlib.contextmanager

@@ -42,8 +42,8 @@ def make_tables(profile: str, out_dir=None, store=None, jobs=None, progress=True
     keep, left = available(specs if specs is not None else table_specs(profile), store, stored_only,
                            stand_ins=stand_ins)
     tables = {**build_tables(ensure(keep, store, jobs, progress)), "not_run": not_run_rows(left)}
-    if stand_in_rows(keep):
-        tables["stand_in"] = stand_in_rows(keep)
+    if stood_in := stand_in_rows(keep):
+        tables["stand_in"] = stood_in
     from .tables import check_claims
     write_tables(tables, out_dir or f"results/tables/{profile}", profile, command)
     return {**tables, "claims": check_claims(tables)}

@@ -94,16 +94,15 @@ def available(specs: list[RunSpec], store: RunStore, stored_only: bool = False,
         cuda = torch.cuda.is_available()
     keep, left = [], []
     for sp in specs:
-        if sp.controller in GPU_RUNS.get(sp.profile, ()):
-            on_gpu = dataclasses.replace(sp, device="cuda")
-            if cuda or store.has(on_gpu):
-                sp = on_gpu
-            elif not store.has(sp) and not (stand_ins and store.stored_threads(sp)):
-                left.append((on_gpu, NEEDS_GPU))
-                continue
+        gpu = sp.controller in GPU_RUNS.get(sp.profile, ())
+        on_gpu = dataclasses.replace(sp, device="cuda")
+        if gpu and (cuda or store.has(on_gpu)):
+            sp = on_gpu
         if stand_ins:
             sp = stand_in(sp, store)
-        if stored_only and not store.has(sp):
+        if gpu and sp.device != "cuda" and not store.has(sp):
+            left.append((on_gpu, NEEDS_GPU))
+        elif stored_only and not store.has(sp):
             left.append((sp, NOT_RUN_YET))
         else:
             keep.append(sp)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..store import RunSpec, RunStore, realtime_frames
+from ..store import RunSpec, RunStore, realtime_frames, realtime_label
 from ..sweep import sweep
 from .plan import CONTROLLERS, seeds_for
 from .tables import csv_text, first_loop, markdown_table
@@ -64,26 +64,23 @@ def fig8_specs(profile: str) -> list[RunSpec]:
             for c in CONTROLLERS for x in (*SPEEDUPS, None) if c in REALTIME_CONTROLLERS or x is None]
 
 
-def _runs(specs, store: RunStore, jobs, progress, stored_only=False, missing=None) -> dict[str, object]:
+def _runs(specs, store: RunStore, jobs, progress, stored_only: bool, missing: list) -> dict[str, object]:
     """Compute what is missing (nothing with ``stored_only``: what is not stored is appended to
     ``missing``); {key: StoredRun} of the runs that exist."""
-    if not stored_only:
+    if stored_only:
+        missing += [sp for sp in specs if not store.has(sp)]
+    else:
         report = sweep(specs, store.root, jobs=jobs, progress=progress)
         for label, msg in report.failed:
             print(f"aobench: run failed, left out of the report: {label}: {msg}", file=sys.stderr)
-    if stored_only and missing is not None:
-        missing += [sp for sp in specs if not store.has(sp)]
     return {sp.key(): store.load(sp.key()) for sp in specs if store.has(sp)}
 
 
 def not_run_lines(missing: list[RunSpec]) -> list[str]:
     """One line per left-out run: scenario, controller, seed and real-time mode."""
-    def mode(sp):
-        if sp.realtime == "fixed":
-            return f"fixed {sp.latency_ms:g} ms"
-        return f"measured ×{sp.compute_speedup:g}" if sp.realtime == "measured" else "ideal"
-    return [f"- {sp.scenario} {sp.controller} seed {sp.seed}, {mode(sp)}: not run yet (--stored-only)"
-            for sp in missing]
+    mode = lambda sp: "ideal" if sp.realtime == "off" else realtime_label(sp.realtime, sp.compute_speedup,  # noqa: E731
+                                                                          sp.latency_ms)
+    return [f"- {sp.scenario} {sp.controller} seed {sp.seed}, {mode(sp)}: not run yet (--stored-only)" for sp in missing]
 
 
 def _delay(ideal, spec: RunSpec, frame_ms: float) -> int:
