@@ -83,6 +83,19 @@ def test_claims_are_checked_honestly():
     assert claims["po4ao beats the integrator at mag10 (suite)"] == "not measured"  # no po4ao runs here
 
 
+def test_a_claim_not_measured_names_the_runs_it_lacks_and_why():
+    t = _tables()
+    t["strehl"] = [r for r in t["strehl"] if r["controller"] != "pets"]
+    t["paired"] = [r for r in t["paired"] if r["controller"] != "pets"]
+    t["not_run"] = [{"scenario": "mag0", "controller": "pets", "seeds": "0-2", "runs": 3, "reason": "needs a GPU"}]
+    claims = {c["claim"]: c for c in check_claims(t)}
+    beats = claims["pets beats the integrator at mag0"]
+    assert beats["status"] == "not measured" and beats["detail"] == "pets at mag0: needs a GPU"
+    assert claims["pets is close to the theoretical limit at mag0"]["detail"] == "pets at mag0: needs a GPU"
+    mr = claims["under 28 % MR pets beats the integrator without MR"]["detail"]
+    assert mr == "pets at mag0-mr28: no runs"  # the integrator at mag0 has its runs: only pets is named
+
+
 def test_a_claim_holds_only_when_the_paired_interval_is_above_zero():
     close = _paired_rows((("integrator", 0.80), ("lqg", 0.801), ("eof", 0.83), ("pets", 0.5), ("theoretical", 0.86)))
     t = {**_tables(), "paired": close}

@@ -222,6 +222,18 @@ def _strehl(tables, scen, ctrl):
     return None
 
 
+def _no_runs(tables, pairs) -> str:
+    """Which of the (scenario, controller) pairs has no Strehl row, and why where the not-run
+    table says: "pets at mag0: needs a GPU", else "pets at mag0: no runs"."""
+    out = []
+    for scen, ctrl in dict.fromkeys(pairs):
+        if _strehl(tables, scen, ctrl) is None:
+            why = sorted({r["reason"] for r in tables.get("not_run", [])
+                          if r["scenario"] == scen and r["controller"] == ctrl})
+            out.append(f"{ctrl} at {scen}: {', '.join(why) or 'no runs'}")
+    return "; ".join(out) or "no paired seeds"
+
+
 def _learning(tables, scen, ctrl, key):
     for r in tables["learning"]:
         if r["scenario"] == scen and r["controller"] == ctrl:
@@ -248,7 +260,7 @@ def check_claims(tables: dict) -> list[dict]:
         row = next((r for r in tables.get("paired", []) if r["scenario"] == scen and r["controller"] == ctrl
                     and r["baseline"] == f"integrator@{base_scen}"), None)
         if row is None:
-            return claim(name, None, f"{ctrl} at {scen} or the integrator at {base_scen}: no runs")
+            return claim(name, None, _no_runs(tables, [(scen, ctrl), (base_scen, "integrator")]))
         interval = "no interval" if row["delta_lo"] is None else f"[{row['delta_lo']}, {row['delta_hi']}]"
         claim(name, row["delta_lo"] is not None and row["delta_lo"] > 0,
               f"{ctrl} {_strehl(tables, scen, ctrl)}, integrator {_strehl(tables, base_scen, 'integrator')}; "
@@ -258,7 +270,8 @@ def check_claims(tables: dict) -> list[dict]:
         beats(f"pets beats the integrator at {scen}", scen, "pets", scen)
     p, t = _strehl(tables, "mag0", "pets"), _strehl(tables, "mag0", "theoretical")
     claim("pets is close to the theoretical limit at mag0", None if None in (p, t) else p >= t - CLOSE_TO_LIMIT,
-          f"pets {p}, limit {t}, tolerance {CLOSE_TO_LIMIT}")
+          _no_runs(tables, [("mag0", "pets"), ("mag0", "theoretical")]) if None in (p, t)
+          else f"pets {p}, limit {t}, tolerance {CLOSE_TO_LIMIT}")
     f, budget = _learning(tables, "mag0", "pets", "frames_to_pass_integrator")
     claim("pets passes the integrator's reward within about 1600 frames at mag0",
           None if budget is None else (f is not None and f <= 1600), f"frames to pass {f}, budget {budget}")
