@@ -335,3 +335,30 @@ def test_a_run_stored_at_another_thread_count_stands_in_and_is_listed(monkeypatc
     result = compare_controllers(["integrator", "pets"], ["mag0"], [0], "quick", store, progress=False)
     assert [r["strehl_h"] for r in result["rows"]] == [0.808, 0.815]
     assert "(mag0 pets seed 0: the stored 2-thread run)" in format_comparison(result)
+
+
+def test_profiles_side_by_side_read_the_tables_in_the_papers_order(tmp_path, capsys):
+    from suite.cli import main
+    from suite.errors import AobenchError
+    from suite.report.profiles import profiles_table
+    head = "scenario,controller,seeds,strehl_mean\n"
+    (tmp_path / "ci").mkdir()
+    (tmp_path / "paper").mkdir()
+    (tmp_path / "ci" / "strehl.csv").write_text(head + "mag10,theoretical,3,0.864\nmag10,lqg,3,0.769\n"
+                                               "mag9,integrator,3,0.798\nmag0-mr14,lqg,3,0.844\n")
+    (tmp_path / "paper" / "strehl.csv").write_text(head + "mag10,lqg,2,0.741\n")
+    (tmp_path / "paper" / "not_run.csv").write_text("scenario,controller,seeds,runs,reason\n"
+                                                   "mag10,lqg,2-4,3,not run yet (--stored-only)\n"
+                                                   "mag9,integrator,0-4,5,needs a GPU\n")
+    rows = profiles_table(root=tmp_path)
+    # misregistration, then magnitude (not the file names' order: mag10 < mag9); the integrator first
+    assert [(r["scenario"], r["controller"]) for r in rows] == [
+        ("mag9", "integrator"), ("mag10", "lqg"), ("mag10", "theoretical"), ("mag0-mr14", "lqg")]
+    assert [r["`paper` Strehl (seeds)"] for r in rows] == [
+        "needs a GPU", "0.741 (2; the rest not run yet)", "not planned", "not planned"]
+    assert rows[1]["`ci` Strehl (seeds)"] == "0.769 (3)"
+    with pytest.raises(AobenchError, match="no tables in .*quick"):
+        profiles_table(("ci", "quick"), root=tmp_path)
+    assert main(["report", "profiles"]) == 0  # the committed tables
+    out = capsys.readouterr().out
+    assert "| mag0 | integrator |" in out and "`paper` Strehl (seeds)" in out

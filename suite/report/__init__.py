@@ -18,7 +18,7 @@ from .tables import TABLES, build_tables, read_table, write_tables
 
 __all__ = ["make_figures", "make_tables", "regress", "regress_runs", "update_reference", "read_tables", "PRODUCTS"]
 
-PRODUCTS = ("tables", "figures", *FIGURES, "fig8", "realtime", "regress", "regress-runs", "update-reference")
+PRODUCTS = ("tables", "figures", *FIGURES, "fig8", "realtime", "profiles", "regress", "regress-runs", "update-reference")
 
 
 def make_figures(figures, profile: str, out_dir=None, store=None, jobs=None, progress=True,
