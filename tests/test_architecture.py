@@ -173,3 +173,16 @@ def test_editing_one_controller_leaves_the_others_runs_valid(monkeypatch):
                                                                                        "pets", "po4ao"]
     assert "controllers/pets/cpu_kernel.cpp" in files["pets"]
     assert not any("controllers/lqg.py" in files[n] for n in ("integrator", "eof", "theoretical"))
+
+
+def test_every_package_ships_in_the_distribution():
+    """A package missing from pyproject's list imports here (the install is editable) and is
+    absent from a wheel: ``pip install .`` once shipped without ``controllers.po4ao``."""
+    import tomllib
+
+    from setuptools import find_packages
+    packages = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    shipped = set(packages) if isinstance(packages, list) else set(find_packages(str(ROOT), **packages["find"]))
+    on_disk = {_module(p) for root in PACKAGES for p in (ROOT / root).rglob("__init__.py")}
+    assert on_disk and on_disk <= shipped, sorted(on_disk - shipped)
+    assert not {p for p in shipped if p.startswith("tests")}
