@@ -39,10 +39,10 @@ def check_class(cls):
             raise ContractError(f"{cls.__name__}: {role} {key!r} must be a field of its Settings")
 
 
-def check_act(cls, scenario, calibration, settings, batch=2, frames=3):
-    plant = Plant(scenario.plant, batch=batch, seed=0)
+def check_act(cls, scenario, calibration, settings, batch=2, frames=3, device="cpu"):
+    plant = Plant(scenario.plant, batch=batch, seed=0, device=device)
     ctrl = cls()
-    ctrl.reset(calibration, torch.Generator().manual_seed(0), settings, batch=batch)
+    ctrl.reset(calibration, torch.Generator(device=device).manual_seed(0), settings, batch=batch, device=device)
     prev = None
     for t in range(frames):
         w = plant.measure()
@@ -71,8 +71,9 @@ def check_act(cls, scenario, calibration, settings, batch=2, frames=3):
         raise ContractError(f"{cls.name}: end_episode() and info() must be JSON-serialisable ({e})") from None
 
 
-def check_controller(cls, scenario=None, calibration=None):
-    """Run every check on ``cls`` (a ci-profile plant by default)."""
+def check_controller(cls, scenario=None, calibration=None, device="cpu"):
+    """Run every check on ``cls`` (a ci-profile plant by default), its plant and controller on
+    ``device`` (the commands must come back on the slopes' device)."""
     from scenarios import load_scenario
     from .calibration import calibrate
     check_class(cls)
@@ -84,4 +85,4 @@ def check_controller(cls, scenario=None, calibration=None):
         values[cls.budget_setting] = BUDGET_FRAMES
         frames += BUDGET_FRAMES
     settings = controller_settings(cls, {}, values)
-    check_act(cls, scenario, calibration, settings, frames=frames)
+    check_act(cls, scenario, calibration, settings, frames=frames, device=device)

@@ -144,8 +144,10 @@ def _print_training(device: str, repeats: int):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeats", type=int, default=3, help="timed planning steps per row (CPU)")
+    ap.add_argument("--devices", nargs="+", choices=["cpu", "cuda"],
+                    help="only these (default: the CPU, and CUDA when available)")
     a = ap.parse_args(argv)
-    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    devices = a.devices or ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     print(f"PETS planning latency per step at paper size (448 actuators) and ci (9 × 9 grid), ensemble 3, horizon 2, "
           f"torch {torch.__version__}, {torch.get_num_threads()} CPU threads; host: {host()}")
     head = f"{'device':6s} {'settings':28s} {'planner':10s} {'p50 ms':>10s} {'p99 ms':>10s} {'speedup':>8s}"
