@@ -232,7 +232,8 @@ def cmd_compare(a):
         result = compare_runs(_names(a.runs), store)
     else:
         result = compare_controllers(_names(a.controllers, "compare: controllers"), _names(a.scenarios),
-                                     parse_seeds(a.seeds), a.profile, store, a.jobs, progress=not a.json)
+                                     parse_seeds(a.seeds), a.profile, store, a.jobs, progress=not a.json,
+                                     stored_only=a.stored_only)
     _print(result, a.json, format_comparison)
 
 
@@ -367,6 +368,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--runs", nargs="+", default=None, metavar="KEY", help="compare stored runs by key instead")
     sp.add_argument("--store", default=None, help="run store folder (default $AOBENCH_STORE or results/store)")
     sp.add_argument("--jobs", type=int, default=None, help="parallel runs for what is missing (default: all cores)")
+    sp.add_argument("--stored-only", action="store_true",
+                    help="from the stored runs only, nothing runs; the rest listed as not run yet")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=cmd_compare)
 

@@ -110,6 +110,13 @@ def test_compare_prints_paired_differences_and_checks_its_arguments(tmp_path):
     assert d["verdict"] == "better"  # no delay, no noise: the bound
     text = aobench("compare", "integrator", "theoretical", "--seeds", "0-1", *store).stdout
     assert "theoretical − integrator" in text and "a rough interval" in text
+    # --stored-only runs nothing: seed 2 is listed, the differences pair seeds 0-1
+    r = aobench("compare", "integrator", "theoretical", "--seeds", "0-2", "--stored-only", "--json", *store)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert [row["n"] for row in out["rows"]] == [2, 2] and out["differences"][0]["seeds"] == [0, 1]
+    assert [(n["controller"], n["seeds"]) for n in out["not_run"]] == [("integrator", "2"), ("theoretical", "2")]
+    assert len(json.loads(aobench("runs", "--json", *store).stdout)) == 4
     # a table row's name compares that variant: the integrator at gain 0.1, far below its tuned one, loses
     r = aobench("compare", "integrator", "integrator[gain=0.1]", "--seeds", "0", "--json", *store)
     assert r.returncode == 0, r.stderr

@@ -44,19 +44,24 @@ def _differences(scenario: str, baseline: str, by_seed: dict) -> list[dict]:
     return out
 
 
-def compare_controllers(controllers, scenarios, seeds, profile: str, store, jobs=None, progress=True) -> dict:
+def compare_controllers(controllers, scenarios, seeds, profile: str, store, jobs=None, progress=True,
+                        stored_only: bool = False) -> dict:
     """Run what is missing (through the store), then {"rows": [...], "differences": [...],
-    "stand_ins": [...]}. A controller is a name or a table row's ``name[key=value,...]``
-    (``pets[model=linear]``); a run stored only at another thread count is read instead of
-    computed (:func:`suite.report.plan.stand_in`) and listed."""
+    "stand_ins": [...], "not_run": [...]}. A controller is a name or a table row's
+    ``name[key=value,...]`` (``pets[model=linear]``); a run stored only at another thread
+    count is read instead of computed (:func:`suite.report.plan.stand_in`) and listed.
+    ``stored_only``: nothing runs; the runs not stored are listed in ``not_run`` and the
+    differences pair the seeds both sides have."""
     from ..store import row_name
     from ..sweep import expand
-    from .plan import ensure, stand_in, stand_in_rows
+    from .plan import NOT_RUN_YET, ensure, not_run_rows, stand_in, stand_in_rows
     if len(controllers) < 2:
         raise AobenchError("compare: give two or more controllers (the first is the baseline)")
     specs = expand(scenarios, controllers, seeds, profile)  # names and settings checked before anything runs
     controllers = list(dict.fromkeys(row_name(sp) for sp in specs))  # the names ensure() groups by
     specs = [stand_in(sp, store) for sp in specs]
+    left = [(sp, NOT_RUN_YET) for sp in specs if stored_only and not store.has(sp)]
+    specs = [sp for sp in specs if not stored_only or store.has(sp)]
     runs = ensure(specs, store, jobs, progress)
     if missing := len(specs) - sum(len(v) for v in runs.values()):
         raise AobenchError(f"compare: {missing} of {len(specs)} runs failed (listed above); nothing compared")
@@ -66,7 +71,7 @@ def compare_controllers(controllers, scenarios, seeds, profile: str, store, jobs
         rows += [_row(s, c, list(by_seed[c].values())) for c in controllers if by_seed[c]]
         if by_seed[controllers[0]]:
             diffs += _differences(s, controllers[0], {c: v for c, v in by_seed.items() if v})
-    return {"rows": rows, "differences": diffs, "stand_ins": stand_in_rows(specs)}
+    return {"rows": rows, "differences": diffs, "stand_ins": stand_in_rows(specs), "not_run": not_run_rows(left)}
 
 
 def compare_runs(keys, store) -> dict:
@@ -106,4 +111,6 @@ def format_comparison(result: dict) -> str:
                          f"{interval} (n = {d['n']}{note}): {d['verdict']}")
     for r in result.get("stand_ins", []):
         lines.append(f"({r['scenario']} {r['controller']} seed {r['seed']}: the stored {r['threads']}-thread run)")
+    for r in result.get("not_run", []):
+        lines.append(f"({r['scenario']} {r['controller']} seeds {r['seeds']}: {r['reason']})")
     return "\n".join(lines)
