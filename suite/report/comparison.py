@@ -112,5 +112,5 @@ def format_comparison(result: dict) -> str:
     for r in result.get("stand_ins", []):
         lines.append(f"({r['scenario']} {r['controller']} seed {r['seed']}: the stored {r['threads']}-thread run)")
     for r in result.get("not_run", []):
-        lines.append(f"({r['scenario']} {r['controller']} seeds {r['seeds']}: {r['reason']})")
+        lines.append(f"({r['scenario']} {r['controller']} seed{'s' if r['runs'] > 1 else ''} {r['seeds']}: {r['reason']})")
     return "\n".join(lines)
