@@ -197,6 +197,8 @@ def cmd_report(a):
             print("\nleft out:\n" + "\n".join(not_run_lines(missing)))
         print(f"wrote {path}")
     elif a.what == "profiles":
+        if a.out:
+            raise AobenchError("report profiles reads results/tables/{ci,paper}/ and writes nothing: --out does not apply")
         from suite.report.profiles import profiles_table
         from suite.report.tables import markdown_table
         print(markdown_table(profiles_table()))  # results/tables/{ci,paper}/
@@ -348,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("report", help="figures, result tables, regression against the references")
     sp.add_argument("what", choices=PRODUCTS, metavar="WHAT", help=" | ".join(PRODUCTS))
     sp.add_argument("--profile", default=DEFAULT_PROFILE, help="ci | quick | paper (default ci)")
-    sp.add_argument("--out", default=None, help="output folder (default results/{figures,tables}/PROFILE; profiles: reads results/tables/)")
+    sp.add_argument("--out", default=None, help="output folder (default results/{figures,tables}/PROFILE)")
     sp.add_argument("--reference", default=None, help="reference folder (default results/reference/PROFILE)")
     sp.add_argument("--store", default=None, help="run store folder (default $AOBENCH_STORE or results/store)")
     sp.add_argument("--jobs", type=int, default=None, help="parallel runs for what is missing (default: all cores)")

@@ -359,6 +359,8 @@ def test_profiles_side_by_side_read_the_tables_in_the_papers_order(tmp_path, cap
     assert rows[1]["`ci` Strehl (seeds)"] == "0.769 (3)"
     with pytest.raises(AobenchError, match="no tables in .*quick"):
         profiles_table(("ci", "quick"), root=tmp_path)
+    assert main(["report", "profiles", "--out", str(tmp_path)]) == 2
+    assert "--out does not apply" in capsys.readouterr().err
     assert main(["report", "profiles"]) == 0  # the committed tables
     out = capsys.readouterr().out
     assert "| mag0 | integrator |" in out and "`paper` Strehl (seeds)" in out
