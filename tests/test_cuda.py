@@ -61,8 +61,6 @@ def test_a_closed_loop_on_the_device_corrects_as_on_the_cpu():
     s = load_scenario("mag0", "ci")
     calibrate(s)  # the cache, so both runs start from the same calibration
     strehl = {d: run(s, "integrator", frames=600, settings={"gain": 0.4}, device=d, progress=False).summary["strehl_h"]
-              for d in ("cpu", DEVICE)}
-    first = lambda v: v[0] if isinstance(v, list) else v  # noqa: E731  (one loop: a list of one or a float)
-    assert first(strehl["cpu"]) > 0.7
-    assert abs(first(strehl[DEVICE]) - first(strehl["cpu"])) < 0.03
-
+              for d in ("cpu", DEVICE)}  # one loop: a float each
+    assert strehl["cpu"] > 0.7
+    assert abs(strehl[DEVICE] - strehl["cpu"]) < 0.03

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from scenarios import load_scenario
 from ..errors import AobenchError
+from .plan import NOT_RUN_YET
 from .tables import read_table
 
 __all__ = ["profiles_table"]
@@ -39,7 +40,7 @@ def _read(root: Path, profile: str) -> tuple[dict, dict]:
     strehl = {(r["scenario"], r["controller"]): r for r in read_table(folder / "strehl.csv")}
     not_run = {}
     if (folder / "not_run.csv").is_file():
-        not_run = {(r["scenario"], r["controller"]): str(r["reason"]).replace(" (--stored-only)", "")
+        not_run = {(r["scenario"], r["controller"]): "not run yet" if r["reason"] == NOT_RUN_YET else str(r["reason"])
                    for r in read_table(folder / "not_run.csv")}
     return strehl, not_run
 
@@ -47,8 +48,8 @@ def _read(root: Path, profile: str) -> tuple[dict, dict]:
 def _cell(row: dict | None, reason: str | None) -> str:
     if row is None:
         return reason or "not planned"
-    text = f"{row['strehl_mean']:.3f} ({row['seeds']})"
-    return f"{row['strehl_mean']:.3f} ({row['seeds']}; the rest {reason})" if reason else text
+    rest = f"; the rest {reason}" if reason else ""
+    return f"{row['strehl_mean']:.3f} ({row['seeds']}{rest})"
 
 
 def profiles_table(profiles=("ci", "paper"), root="results/tables") -> list[dict]:

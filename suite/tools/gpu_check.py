@@ -23,7 +23,6 @@ from pathlib import Path
 
 import torch
 
-from ..errors import AobenchError
 from .bench import host
 
 __all__ = ["PARTS", "main"]
@@ -59,14 +58,15 @@ def main(argv=None) -> int:
     ap.add_argument("--allow-cpu", action="store_true",
                     help="run without CUDA (to check this tool; the CUDA rows and tests are then absent)")
     a = ap.parse_args(argv)
+    if not (torch.cuda.is_available() or a.allow_cpu):
+        print("error: gpu-check: no CUDA device here (torch.cuda.is_available() is False); "
+              "run it on a GPU machine, or give --allow-cpu to check the tool", file=sys.stderr)
+        return 2
+    out = Path(a.out)
     try:
-        if not (torch.cuda.is_available() or a.allow_cpu):
-            raise AobenchError("gpu-check: no CUDA device here (torch.cuda.is_available() is False); "
-                               "run it on a GPU machine, or give --allow-cpu to check the tool")
-        out = Path(a.out)
         out.mkdir(parents=True, exist_ok=True)
-    except (AobenchError, OSError) as e:
-        print(f"error: {e}", file=sys.stderr)
+    except OSError as e:
+        print(f"error: gpu-check: --out {out}: {e.strerror}", file=sys.stderr)
         return 2
     lines = ["# gpu-check", "", f"host: {host()}; torch {torch.__version__}", "",
              "| part | status | wall s | log |", "| --- | --- | --- | --- |"]
