@@ -167,12 +167,17 @@ def _names(items, option=None):
 
 def cmd_report(a):
     from suite import report
-    from suite.store import RunStore
-    store = RunStore(a.store)
+    from suite.store import RunStore, check_folder
     if a.stored_only and a.what not in ("tables", "figures", "realtime", "fig8", *report.FIGURES):
         raise AobenchError(f"--stored-only applies to tables, figures, realtime and fig8, not to {a.what}")
     if (a.controllers or a.skip) and a.what != "regress-runs":
         raise AobenchError(f"--controllers and --skip apply to regress-runs only, not to {a.what}")
+    if a.what in ("tables", "realtime", "figures", "fig8", *report.FIGURES):  # before hours of runs, not after
+        kind = "tables" if a.what in ("tables", "realtime") else "figures"
+        a.out = str(check_folder(a.out or f"results/{kind}/{a.profile}", "--out", f"the {kind} are written there"))
+    elif a.what == "update-reference":
+        check_folder(a.reference or f"results/reference/{a.profile}", "--reference", "the references are written there")
+    store = RunStore(a.store)
     if a.what == "tables":
         command = (f"aobench report tables --profile {a.profile} --stored-only" if a.stored_only
                    else f"make tables PROFILE={a.profile}")
@@ -183,7 +188,7 @@ def cmd_report(a):
             print("\nnot in the tables:\n" + markdown_table(t["not_run"]))
         if t.get("stand_in"):
             print("\nread at another thread count (stand_in.csv):\n" + markdown_table(t["stand_in"]))
-        print(f"wrote {a.out or f'results/tables/{a.profile}'}/")
+        print(f"wrote {a.out}/")
     elif a.what in ("realtime", "fig8"):
         from suite.report.realtime import draw_fig8, make_realtime_table, not_run_lines
         if a.what == "fig8":
@@ -192,7 +197,7 @@ def cmd_report(a):
             from suite.report.tables import markdown_table
             rows, missing = make_realtime_table(a.profile, a.out, store, a.jobs, stored_only=a.stored_only)
             print(markdown_table(rows))
-            path = f"{a.out or f'results/tables/{a.profile}'}/realtime.csv"
+            path = f"{a.out}/realtime.csv"
         if missing:
             print("\nleft out:\n" + "\n".join(not_run_lines(missing)))
         print(f"wrote {path}")
@@ -263,7 +268,9 @@ def cmd_controllers(a):
 
 
 def cmd_demo(a):
+    from suite.store import check_folder
     from suite.tools.demo import demo
+    check_folder(a.out, "--out", "the demo's table and figure are written there")
     demo(a.scenario, a.profile, a.out, seed=a.seed, device=a.device)
 
 

@@ -41,7 +41,7 @@ import numpy as np
 from .errors import AobenchError
 from .version import code_version, controller_source
 
-__all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "default_store_root", "measured_latency_ms", "realtime_label",
+__all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "check_folder", "default_store_root", "measured_latency_ms", "realtime_label",
            "parse_row_name", "realtime_frames", "row_name"]
 
 RUN_FORMAT = 1
@@ -53,16 +53,18 @@ def default_store_root() -> Path:
     return Path(os.environ.get("AOBENCH_STORE", "results/store"))
 
 
-def _check_root(root: Path) -> None:
-    """Create the store folder, or say in one line why it cannot serve as one."""
+def check_folder(root, option: str = "--store", why: str = "the store writes its index and locks there") -> Path:
+    """Create the folder that ``option`` names, or say in one line why nothing can be written there."""
+    root = Path(root)
     if root.exists() and not root.is_dir():
-        raise AobenchError(f"--store {root}: is a file, not a folder")
+        raise AobenchError(f"{option} {root}: is a file, not a folder")
     try:
         root.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise AobenchError(f"--store {root}: cannot create the folder ({e.strerror})") from None
+        raise AobenchError(f"{option} {root}: cannot create the folder ({e.strerror})") from None
     if not os.access(root, os.W_OK | os.X_OK):
-        raise AobenchError(f"--store {root}: not writable (the store writes its index and locks there)")
+        raise AobenchError(f"{option} {root}: not writable ({why})")
+    return root
 
 
 @dataclass(frozen=True)
@@ -301,7 +303,7 @@ class RunStore:
         if root is not None and str(root) == "" or root is None and os.environ.get("AOBENCH_STORE") == "":
             raise AobenchError("--store '': give a folder")
         self.root = Path(root) if root is not None else default_store_root()
-        _check_root(self.root)
+        check_folder(self.root)
         self._clean_dead_temporaries()
         self.sync_index()
 

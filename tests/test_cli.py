@@ -1,6 +1,7 @@
 """The ``aobench`` command as a user runs it."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -54,6 +55,22 @@ def test_errors_are_one_line_without_traceback(args, message):
     assert r.returncode == 2
     assert message in r.stderr
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("args,option", [(("report", "tables"), "--out"), (("report", "figures"), "--out"),
+                                         (("report", "fig2"), "--out"), (("report", "realtime"), "--out"),
+                                         (("report", "update-reference"), "--reference"), (("demo",), "--out")])
+def test_an_output_folder_that_cannot_be_written_stops_before_any_run(tmp_path, args, option):
+    a_file = tmp_path / "taken"
+    a_file.write_text("")
+    store = tmp_path / "store"
+    for out, message in ((a_file, "is a file, not a folder"), (a_file / "sub", "cannot create the folder")):
+        r = subprocess.run([sys.executable, "-m", "suite.cli", *args, option, str(out)], capture_output=True,
+                           text=True, env={**os.environ, "AOBENCH_STORE": str(store)}, timeout=120)
+        assert r.returncode == 2, r.stderr
+        assert f"{option} {out}: {message}" in r.stderr
+        assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not store.exists() or not any(store.iterdir())  # nothing ran
 
 
 def test_bad_scenario_file(tmp_path):
