@@ -191,6 +191,17 @@ def test_every_figure_draws(figure, short_runs, tmp_path):
     assert path.name == FIGURE_FILES[figure] and path.stat().st_size > 20_000
 
 
+def test_fig4_draws_no_line_across_a_magnitude_without_runs():
+    from suite.report.figures import fig4
+    runs = {("mag0", "lqg"): [_Run(k, 0.82 + 0.01 * k) for k in range(3)],
+            ("mag10", "lqg"): [_Run(k, 0.74 + 0.01 * k) for k in range(3)]}  # no mag9 runs
+    fig = fig4(runs, "paper")
+    (bars,) = [c for c in fig.axes[0].containers if c.get_label() == "lqg"]
+    x, y = bars.lines[0].get_data()
+    assert list(x) == [0, 9, 10] and np.isnan(y[1])  # the segment 0 → 10 is broken at 9
+    assert y[0] == pytest.approx(0.83) and y[2] == pytest.approx(0.75)
+
+
 def test_regress_runs_computes_only_the_named_controllers_runs(monkeypatch, tmp_path):
     import suite.report as report
     from suite.errors import AobenchError

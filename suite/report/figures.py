@@ -122,7 +122,9 @@ def fig4(runs, profile):
                 st = mean_interval([first_loop(r.summary["strehl_h"]) for r in rs])
                 lo, hi = (st["mean"], st["mean"]) if st["lo"] is None else (st["lo"], st["hi"])  # one seed: a point
                 pts.append((mag, st["mean"], st["mean"] - lo, hi - st["mean"]))
-        if pts:
+            else:  # NaN breaks the line: no segment drawn across a magnitude without runs
+                pts.append((mag, np.nan, 0.0, 0.0))
+        if any(np.isfinite(p[1]) for p in pts):
             m, s, el, eh = map(np.array, zip(*pts))
             ax.errorbar(m, s, yerr=[el, eh], color=COLORS[ctrl], marker="o", capsize=3,
                         ls="--" if ctrl == "theoretical" else "-", label=ctrl + (" (limit)" if ctrl == "theoretical" else ""))
