@@ -168,11 +168,12 @@ def _names(items, option=None):
 def cmd_report(a):
     from suite import report
     from suite.store import RunStore, check_folder
-    if a.stored_only and a.what not in ("tables", "figures", "realtime", "fig8", *report.FIGURES):
+    from_runs = a.what in ("tables", "figures", "realtime", "fig8", *report.FIGURES)  # drawn or tabled from runs
+    if a.stored_only and not from_runs:
         raise AobenchError(f"--stored-only applies to tables, figures, realtime and fig8, not to {a.what}")
     if (a.controllers or a.skip) and a.what != "regress-runs":
         raise AobenchError(f"--controllers and --skip apply to regress-runs only, not to {a.what}")
-    if a.what in ("tables", "realtime", "figures", "fig8", *report.FIGURES):  # before hours of runs, not after
+    if from_runs:  # the output folder checked before hours of runs, not after
         kind = "tables" if a.what in ("tables", "realtime") else "figures"
         a.out = str(check_folder(a.out or f"results/{kind}/{a.profile}", "--out", f"the {kind} are written there"))
     elif a.what == "update-reference":

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import torch
 
+from ..errors import AobenchError
+from ..store import check_folder
 from .bench import host
 
 __all__ = ["PARTS", "main"]
@@ -62,11 +64,10 @@ def main(argv=None) -> int:
         print("error: gpu-check: no CUDA device here (torch.cuda.is_available() is False); "
               "run it on a GPU machine, or give --allow-cpu to check the tool", file=sys.stderr)
         return 2
-    out = Path(a.out)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        print(f"error: gpu-check: --out {out}: {e.strerror}", file=sys.stderr)
+        out = check_folder(a.out, "--out", "the logs and summary.md are written there")
+    except AobenchError as e:
+        print(f"error: gpu-check: {e}", file=sys.stderr)
         return 2
     lines = ["# gpu-check", "", f"host: {host()}; torch {torch.__version__}", "",
              "| part | status | wall s | log |", "| --- | --- | --- | --- |"]
