@@ -7,7 +7,7 @@ SCENARIO ?= mag0
 
 FIGURES := fig2 fig3 fig4 fig5 fig6 fig7
 
-.PHONY: setup lock demo test test-slow bench bench-pets bench-oopao gpu-check convergence clean figures tables regress \
+.PHONY: setup lock demo test test-slow bench bench-pets bench-oopao gpu-check convergence error-budget clean figures tables regress \
 	update-reference paper realtime fig8 $(FIGURES)
 
 # LOCK: pip constraints with every package's exact version (make lock LOCK=/dev/null re-resolves the ranges)
@@ -60,6 +60,13 @@ bench-oopao: setup
 
 convergence: setup
 	$(PY) -m suite.tools.convergence --profile $(if $(filter ci,$(PROFILE)),quick,$(PROFILE))
+
+# the error budget of stored runs (seed SEED): where the residual is, what the WFS made of it; reads, never runs
+SEED ?= 0
+BUDGET_CONTROLLERS ?= integrator lqg po4ao
+error-budget: setup
+	$(PY) -m suite.tools.error_budget $(BUDGET_CONTROLLERS) --scenario $(SCENARIO) --profile $(PROFILE) --seed $(SEED) \
+		--plot docs/figures/$(if $(filter ci,$(PROFILE)),,$(PROFILE)/)error_budget_$(SCENARIO)_seed$(SEED).png
 
 # Figures and tables read the run store (results/store) and run only what is missing.
 $(FIGURES): setup

@@ -1,5 +1,5 @@
-"""The PETS probe (suite/tools/pets_probe.py): the reward curve, the residual split of a stored
-run, the closed-loop radius and the linearised planner of the exact delay model."""
+"""The PETS probe (suite/tools/pets_probe.py): the reward curve, the closed-loop radius and the
+linearised planner of the exact delay model."""
 
 import numpy as np
 import pytest
@@ -14,28 +14,6 @@ def test_the_reward_is_quadratic_for_small_dm_errors_and_not_monotone_for_large_
     rows = {r["command_rms_nm"]: r for r in reward_curve((10, 100, 300, 1000, 10000))}
     assert all(0.9 < rows[a]["reward_over_linear"] < 1.25 for a in (10, 100, 300))
     assert rows[10000]["reward_um2"] > rows[1000]["reward_um2"]
-
-
-def test_the_residual_split_adds_up_and_its_replay_reproduces_the_stored_reward():
-    """Replaying a stored integrator run's commands in a fresh plant gives back its reward
-    (within 3 %), correctable² + rest² = residual² (orthogonal least-squares split), and the
-    command's increment per KL group is the gain times the WFS's view."""
-    from suite.tools.pets_probe import residual_split
-    from suite.store import RunSpec, RunStore, default_store_root
-    r = residual_split("integrator")
-    assert abs(r["reward_um2"] - r["stored_reward_um2"]) < 0.03 * abs(r["stored_reward_um2"])
-    assert abs(r["correctable_nm"] ** 2 + r["rest_nm"] ** 2 - r["residual_nm"] ** 2) < 0.01 * r["residual_nm"] ** 2
-    assert 0 < r["correctable_nm"] < r["residual_nm"]
-    # the KL groups' true errors make up the correctable part (the 67 modes span nearly all
-    # of the 69 actuators' surfaces), and the voltage reward is nearly all in modes 31–67
-    true2 = sum(m["true_nm"] ** 2 for m in r["modes"])
-    assert 0.95 * r["correctable_nm"] ** 2 < true2 <= 1.01 * r["correctable_nm"] ** 2
-    assert r["modes"][-1]["reward_share"] > 0.9 > r["modes"][0]["reward_share"]
-    # the integrator's increment is −g·C·w, and C·w lies in the KL modes' span: per group its
-    # size is the gain times the WFS's view (to the 0.1 nm rounding and the replay's 1.5 %)
-    gain = RunStore(default_store_root()).get(RunSpec("mag0", "integrator", "ci", 0, settings={})).summary["gain"]
-    for m in r["modes"]:
-        assert abs(m["increment_nm"] - gain * m["seen_nm"]) < 0.02 * gain * m["seen_nm"] + 0.1
 
 
 def test_the_closed_loop_radius_of_an_integrator_is_the_root_of_its_gain():

@@ -6,13 +6,6 @@ control-space perturbation of the last increment a_{t−1} = v_{t−1} − v_{t�
 C·D ≈ 1) and of the action a_t (physically 0: the 2-frame delay), each the projection of
 Δr̂ on the perturbation.
 
-``--split CONTROLLER … [--scenario S] [--set controller.K=V]``: replays each stored ci seed-0
-run (its telemetry commands, in a fresh plant with the same seed) and splits its evaluation
-residual into the part the DM can correct (least squares on the influence functions) and
-the rest, next to the measured reward −‖C·w‖²: a loop can score a better reward with a
-larger correctable error. Per group of KL modes, what the WFS sees and what is there, and
-the group's share of the reward (the voltage reward is nearly all in the highest modes).
-
 ``--modes [--scenario S] [--set controller.K=V …]``: after one first episode on ``S``
 (the scenario's tuned integrator gain), the trained ensemble and the horizon-2 planner
 linearised along every KL mode: the response ∂r̂_{t+1}/∂a_{t−1} (physically 1; an
@@ -197,83 +190,14 @@ def reward_curve(amplitudes_nm=(10, 30, 100, 300, 1000, 2000, 3000, 5000, 10000)
     return rows
 
 
-#: KL mode groups (1-based, inclusive; the last one ends at the last controlled mode)
-MODE_GROUPS = ((1, 2), (3, 9), (10, 30), (31, None))
-
-
-def residual_split(controller: str, scenario: str = "mag0", profile: str = "ci", settings: dict | None = None) -> dict:
-    """{reward µm² per frame, residual nm, DM-correctable nm, rest nm, per KL group ``modes``}
-    over the evaluation frames after the transient of the stored seed-0 run (computed into the
-    store if missing). Per group of MODE_GROUPS: the WFS's view (the KL coefficients of C·w),
-    the truth (least squares of the residual OPD on the modes' surfaces), the KL coefficients
-    of the command's increment a_t = v_t − v_{t−1} (what the controller changes per frame),
-    all in nm of pupil rms, and the group's share of the reward −‖C·w‖² (the shares need not
-    add to 1: the KL modes are orthogonal in OPD, not in voltage)."""
-    import numpy as np
-    from controllers.base import get_controller
-    from suite.store import RunSpec, RunStore, default_store_root
-    from suite.telemetry import read_telemetry
-    if get_controller(controller).zero_delay:
-        raise ValueError(f"{controller} applies its command without the delay: a replay cannot reproduce it")
-    spec = RunSpec(scenario, controller, profile, 0, settings=dict(settings or {}))
-    run = RunStore(default_store_root()).get(spec)
-    s, summary = spec.load(), run.summary
-    commands = read_telemetry(run.path / "telemetry.mcap")["command"]
-    plant = Plant(s.plant, seed=0)
-    inside = plant.mask.flatten()
-    eye = torch.eye(plant.n_actuators)
-    dm = torch.stack([plant.dm.surface(eye[i:i + 1])[0].flatten()[inside] for i in range(plant.n_actuators)],
-                     1).double()  # influence functions (n_pupil_px, n_act)
-    fit = torch.linalg.pinv(dm)
-    cal = calibrate(s)
-    recon, kl = cal.tensor("reconstructor", dtype=torch.float64), cal.tensor("kl_basis", dtype=torch.float64)
-    surfaces = dm @ kl
-    modal_fit, kl_pinv = torch.linalg.pinv(surfaces - surfaces.mean(0)), torch.linalg.pinv(kl)
-    start = commands.shape[0] - summary["frames"] + summary["transient_frames"]
-    reward, total, correctable, rest, seen, true = [], [], [], [], [], []
-    for t in range(commands.shape[0]):
-        w = plant.measure()
-        if t >= start:
-            res = plant.residual_opd()[0].flatten()[inside].double()
-            res = res - res.mean()
-            part = dm @ (fit @ res)
-            r = recon @ w[0].double()
-            reward.append(float(r.pow(2).sum()))
-            total.append(float(res.pow(2).mean()))
-            correctable.append(float(part.pow(2).mean()))
-            rest.append(float((res - part).pow(2).mean()))
-            seen.append((kl_pinv @ r).numpy())
-            true.append((modal_fit @ res).numpy())
-        plant.apply(torch.as_tensor(commands[t]))
-        plant.step()
-    nm = lambda v: round(float(np.sqrt(np.mean(v))) * 1e9, 1)
-    stored = run.frames["reward"][0, summary["learning_frames"] + summary["transient_frames"]:]
-    seen, true, kl = np.array(seen), np.array(true), kl.numpy()
-    increment = (commands[start:] - commands[start - 1:-1]).astype(np.float64) @ kl_pinv.numpy().T
-    group_nm = lambda c: round(float(np.sqrt(np.square(c).sum(1).mean())) * 1e9, 1)
-    modes = []
-    for first, last in MODE_GROUPS:
-        g = slice(first - 1, last)
-        voltage = seen[:, g] @ kl[:, g].T  # the group's part of C·w
-        modes.append({"modes": f"{first}-{last or cal.n_modes}",
-                      "seen_nm": group_nm(seen[:, g]), "true_nm": group_nm(true[:, g]),
-                      "increment_nm": group_nm(increment[:, 0, g]),
-                      "reward_share": round(float(np.square(voltage).sum(1).mean() / np.mean(reward)), 3)})
-    return {"controller": controller, "reward_um2": round(-float(np.mean(reward)) * 1e12, 3),
-            "stored_reward_um2": round(float(np.mean(stored)) * 1e12, 3),
-            "residual_nm": nm(total), "correctable_nm": nm(correctable), "rest_nm": nm(rest),
-            "strehl_h": summary["strehl_h"], "modes": modes}
-
-
 def main():
     p = argparse.ArgumentParser(prog="python -m suite.tools.pets_probe")
     p.add_argument("--reward", action="store_true", help="the reward vs the size of a static DM error")
-    p.add_argument("--split", nargs="+", metavar="CONTROLLER", help="correctable vs other residual of stored runs")
     p.add_argument("--modes", action="store_true", help="the trained model's response along each KL mode")
     p.add_argument("--oracle", action="store_true", help="planned episodes: trained model vs exact physics")
-    p.add_argument("--scenario", default="mag0", help="for --modes, --oracle and --split (ci profile, seed 0)")
+    p.add_argument("--scenario", default="mag0", help="for --modes and --oracle (ci profile, seed 0)")
     p.add_argument("--set", action="append", default=[], metavar="controller.KEY=VALUE",
-                   help="PETS setting for --modes, --oracle and the pets run of --split")
+                   help="PETS setting for --modes and --oracle")
     args = p.parse_args()
     overrides = {}
     for o in args.set:
@@ -296,21 +220,6 @@ def main():
             print("planned-episode Strehl, trained model:", planned_episodes(ctrl, plant, s))
             ctrl.model = exact_delay_model(ctrl)
             print("planned-episode Strehl, exact model:  ", planned_episodes(ctrl, plant, s))
-        return
-    if args.split:
-        rows = [residual_split(name, args.scenario, settings=overrides if name == "pets" else None)
-                for name in args.split]
-        print(f"{args.scenario}, ci, seed 0{', pets ' + str(overrides) if overrides else ''}")
-        print(f"{'controller':12s} {'Strehl H':>8s} {'reward µm²':>11s} {'residual nm':>11s} {'correctable nm':>14s} {'rest nm':>8s}")
-        for r in rows:
-            print(f"{r['controller']:12s} {r['strehl_h']:8.4f} {r['reward_um2']:11.3f} {r['residual_nm']:11.1f} "
-                  f"{r['correctable_nm']:14.1f} {r['rest_nm']:8.1f}")
-        print("per KL group: the WFS's view / the true residual / the command's increment per frame (nm rms), "
-              "share of the reward")
-        for r in rows:
-            print(f"{r['controller']:12s} " + "  ".join(f"{m['modes']:>5s}: {m['seen_nm']:5.1f} / {m['true_nm']:5.1f} / "
-                                                      f"{m['increment_nm']:5.1f} {m['reward_share']:5.3f}"
-                                                      for m in r["modes"]))
         return
     if args.reward:
         print(f"{'command rms nm':>14s} {'residual rms nm':>15s} {'reward µm²':>11s} {'reward / linear':>15s}")

@@ -27,7 +27,8 @@ from controllers.pets.optimal import OptimalPlanner
 from controllers.pets.planner import Scales, cem_settings, plan
 from controllers.pets.train import fit_linear, member_mse, split
 from scenarios import parse_override
-from .pets_probe import MODE_GROUPS, exact_delay_model, first_episode, linearised_planner
+from .error_budget import mode_groups
+from .pets_probe import exact_delay_model, first_episode, linearised_planner
 
 __all__ = ["cem_error", "linear_model", "model_quality", "optimal_plan"]
 
@@ -56,7 +57,7 @@ def linear_model(ctrl: PETS) -> ProbabilisticEnsemble:
 def cem_error(ctrl: PETS, model: ProbabilisticEnsemble, states: int = 20, rule: str = "previous",
               seed: int = 0) -> dict[str, float]:
     """CEM's first action minus the closed-form optimum for ``model`` on the last ``states``
-    consecutive logged states, as nm of pupil rms per KL group (rms over the states; MODE_GROUPS) and
+    consecutive logged states, as nm of pupil rms per KL group (rms over the states; ``error_budget.mode_groups``) and
     ``all``. ``rule``: the initial mean (``previous``: the logged a_{t−1}; ``shift``: CEM's own
     previous plan one step on, padded with 0; ``zero``)."""
     x, _, sc = ctrl._dataset(ctrl.scales)
@@ -80,7 +81,7 @@ def cem_error(ctrl: PETS, model: ProbabilisticEnsemble, states: int = 20, rule: 
         errors.append((pinv @ (last[0, 0].double() - best)).numpy())
     coefficients = np.array(errors)  # (states, K), m of pupil rms
     group = lambda c: round(float(np.sqrt(np.square(c).sum(1).mean())) * 1e9, 1)
-    out = {f"{a}-{b or basis.shape[1]}": group(coefficients[:, a - 1:b]) for a, b in MODE_GROUPS}
+    out = {f"{a}-{b}": group(coefficients[:, a - 1:b]) for a, b in mode_groups(basis.shape[1])}
     out["all"] = group(coefficients)
     return out
 
