@@ -106,3 +106,18 @@ def test_a_plot_folder_that_cannot_be_written_stops_before_any_replay(tmp_path):
     (tmp_path / "afile").write_text("")
     with pytest.raises(SystemExit, match="^error: --plot .*afile: is a file, not a folder"):
         main(["integrator", "--plot", str(tmp_path / "afile" / "budget.png")])
+
+
+def test_the_theoretical_limit_nulls_its_noise_free_view_so_its_controlled_residual_is_the_aliasing():
+    """``theoretical`` iterates c ← c − C·w⁰ inside the frame until the update is 1e-3 of the
+    command: its noise-free view â⁰ = a + e is ~0, so its controlled-mode residual is minus
+    the WFS's error (e = −a in every group, 2⟨a, e⟩ = −2‖a‖²). Its slopes were measured before
+    its command landed, so its view is NaN."""
+    spec = RunSpec("mag0", "theoretical", "ci", 0, frames=200)
+    RunStore(default_store_root()).get(spec)
+    r = error_budget("theoretical", "mag0", "ci", 0, frames=200)
+    assert r["replay_error"] < 1e-6 and np.isnan(r["seen_nm"]) and np.isnan(r["reward_um2"])
+    assert r["true_nm"] > 30
+    for m in r["modes"] + [r]:
+        assert m["wfs_error_nm"] == pytest.approx(m["true_nm"], rel=0.02, abs=0.2)
+        assert m["cross_nm2"] == pytest.approx(-2 * m["true_nm"] ** 2, rel=0.04)

@@ -146,7 +146,9 @@ def error_budget(controller: str, scenario: str = "mag0", profile: str = "ci", s
                  settings: dict | None = None, frames: int | None = None, store=None, per_mode: bool = False) -> dict:
     """The split above of the stored run's evaluation frames (``per_mode``: also the per-mode
     variances, m², under ``per_mode``), with its Strehl, the replay's largest relative error
-    on the stored residual rms, and the stored and replayed rewards (µm² a frame)."""
+    on the stored residual rms, and the stored and replayed rewards (µm² a frame). A
+    zero-delay controller (``theoretical``) measured its slopes before its command landed,
+    so its view and reward are NaN: only its residual splits."""
     from suite.store import RunSpec, RunStore, default_store_root
     from suite.telemetry import read_telemetry
     store = RunStore(default_store_root()) if store is None else store
@@ -161,14 +163,18 @@ def error_budget(controller: str, scenario: str = "mag0", profile: str = "ci", s
     cal = calibrate(s)
     modal = ModalSplit(plant, cal)
     start = summary["learning_frames"] + summary["transient_frames"]
+    zero_delay = get_controller(controller).zero_delay
     parts, replay_error = [], 0.0
     stored_rms = run.frames["residual_rms_m"][0]
     with fixed_threads(spec.threads):  # the run's float sums, so the replay gives back its residual
-        for first, residual in replay_residuals(plant, commands, start, get_controller(controller).zero_delay):
+        for first, residual in replay_residuals(plant, commands, start, zero_delay):
             n = residual.shape[0]
             rms = plant.rms(residual).double().cpu().numpy()
             replay_error = max(replay_error, float(np.max(np.abs(rms / stored_rms[first:first + n] - 1))))
-            parts.append(modal.split(residual, torch.as_tensor(log["slopes"][first:first + n, 0])))
+            slopes = torch.as_tensor(log["slopes"][first:first + n, 0])
+            if zero_delay:  # its slopes were measured before its command landed: not of this residual
+                slopes = torch.full_like(slopes, float("nan"))
+            parts.append(modal.split(residual, slopes))
     p = {k: np.concatenate([x[k] for x in parts]) for k in parts[0]}
     increment = (commands[start:, 0] - commands[start - 1:-1, 0]).astype(np.float64) @ modal.kl_pinv.numpy().T
     kl = modal.kl.numpy()
