@@ -66,7 +66,7 @@ SEED ?= 0
 BUDGET_CONTROLLERS ?= integrator lqg po4ao
 error-budget: setup
 	$(PY) -m suite.tools.error_budget $(BUDGET_CONTROLLERS) --scenario $(SCENARIO) --profile $(PROFILE) --seed $(SEED) \
-		--plot docs/figures/$(if $(filter ci,$(PROFILE)),,$(PROFILE)/)error_budget_$(SCENARIO)_seed$(SEED).png
+		--plot results/figures/$(PROFILE)/error_budget_$(SCENARIO)_seed$(SEED).png
 
 # Figures and tables read the run store (results/store) and run only what is missing.
 $(FIGURES): setup
