@@ -52,6 +52,30 @@ def test_the_fitting_error_has_no_controlled_part_and_the_wfs_aliases_it(ci_spli
     assert np.linalg.norm(out["clean"]) > fitting / 3
 
 
+def test_under_misregistration_the_controlled_part_is_the_least_squares_projection():
+    """On the 28 % misregistered DM the KL modes' surfaces are no longer orthonormal (R far
+    from 1). Σa² is still the variance of the turbulence's least-squares fit on those
+    surfaces, computed here independently (numpy's lstsq on the DM's surfaces of B): the
+    coefficients are on the surfaces orthonormalised in KL order. The sum of the KL
+    coefficients' squares misses it by percents."""
+    s = load_scenario("mag0-mr28", "ci")
+    plant = Plant(s.plant, seed=1)
+    cal = calibrate(s)
+    m = ModalSplit(plant, cal)
+    assert (m.to_pupil - torch.eye(m.to_pupil.shape[0], dtype=torch.float64)).abs().max() > 0.05
+    opd = plant.turbulence_opd()
+    out = m.split(opd, plant.wfs.measure(opd, noise=False))
+    surfaces = plant.dm.surface(torch.as_tensor(cal.kl_basis.T, dtype=torch.float32)).flatten(1)[:, m.inside]
+    surfaces = surfaces.double().numpy().T
+    surfaces -= surfaces.mean(0)
+    r = opd.flatten(1)[0, m.inside].double().numpy()
+    r -= r.mean()
+    coef = np.linalg.lstsq(surfaces, r, rcond=None)[0]
+    fitted = np.square(surfaces @ coef).mean()
+    assert np.square(out["true"]).sum() == pytest.approx(fitted, rel=1e-8)
+    assert abs(np.square(coef).sum() / fitted - 1) > 0.01
+
+
 def test_the_view_split_gives_back_a_known_gain_and_noise():
     """â = 0.8·â⁰ + n with n independent of â⁰ (rms 5 of 10 per coefficient): g = 0.8 and
     the noise's rms, within the sampling error of 20 000 frames."""

@@ -10,14 +10,16 @@ orthogonally into
 - the fitting error: what no DM command reaches (least squares on the plant's influence
   functions), the same for every controller on a seed;
 - the DM's shapes outside the controlled KL modes;
-- the controlled KL modes, coefficients a_t (least squares on the modes' surfaces; m of
-  pupil rms each, since the modes are pupil-orthonormal).
+- the controlled KL modes, coefficients a_t (least squares on the modes' surfaces, taken
+  on those surfaces orthonormalised in KL order, so m of pupil rms; without
+  misregistration they are the KL coefficients themselves).
 
 What the controller was shown, the KL coefficients â_t = B⁺C·w_t of its residual voltages
 (w_t the logged slopes), splits as â = g·(a + e) + n:
 
 - e_t = B⁺C·w⁰_t − a_t, the WFS's error without noise (w⁰ the noise-free slopes of r_t):
-  aliasing of the fitting error and of the uncontrolled shapes, and the SH's non-linearity;
+  aliasing of the fitting error and of the uncontrolled shapes, the SH's non-linearity,
+  and under misregistration the calibration's wrong model of the DM (C·D ≠ 1);
 - g, the noisy WFS's gain on its noise-free view (least squares of â on â⁰ = a + e, per
   group of modes): a thresholded centre of gravity responds less in noise (wfs_response);
 - n_t, the rest: the noise, uncorrelated with â⁰ by construction.
@@ -78,28 +80,35 @@ class ModalSplit:
         u, s, _ = torch.linalg.svd(f, full_matrices=False)
         self.dm_basis = u[:, s > 1e-9 * s[0]]  # orthonormal (n_pix, r): every DM shape
         self.kl = torch.as_tensor(calib.kl_basis, dtype=torch.float64)  # B (n_act, K)
-        self.modal_fit = torch.linalg.pinv(f @ self.kl)  # (K, n_pix): r → a, least squares
+        self.n_pix = float(self.inside.sum())
+        # the modes' surfaces on this DM, F·B/√n_pix = Q·R (Gram–Schmidt in KL order, diag R > 0):
+        # coefficients in Q are m of pupil rms exactly; without misregistration R = 1
+        q, r = torch.linalg.qr(f @ self.kl / self.n_pix ** 0.5)
+        sign = torch.sign(torch.diagonal(r))
+        self.modes, self.to_pupil = q * sign, r * sign[:, None]  # (n_pix, K), (K, K)
         self.kl_pinv = torch.linalg.pinv(self.kl)  # (K, n_act)
         self.view = self.kl_pinv @ torch.as_tensor(calib.reconstructor, dtype=torch.float64)  # B⁺C (K, n_slopes)
-        self.n_pix = float(self.inside.sum())
 
     def split(self, residual: torch.Tensor, slopes: torch.Tensor) -> dict[str, np.ndarray]:
         """Per frame of ``residual`` (N, n, n) m and its logged ``slopes`` (N, n_slopes) px:
         variances (N,) m² of the residual, the fitting error and the uncontrolled DM shapes;
-        the KL coefficients (N, K) m of the truth a, the view â and the noise-free view â⁰;
-        and the reward −‖C·w‖² (N,) m²."""
+        the coefficients (N, K) m of the truth a, the view â and the noise-free view â⁰ on the
+        modes' surfaces orthonormalised in KL order (B⁺C·w carried by R: m of pupil rms on
+        this DM, the KL coefficients themselves without misregistration); and the reward
+        −‖C·w‖² (N,) m²."""
         noiseless = self.plant.wfs.measure(residual, noise=False).double().cpu()
         r = residual.flatten(1)[:, self.inside].double().cpu()
         r = r - r.mean(1, keepdim=True)
         dm = r @ self.dm_basis  # (N, r) coordinates of the DM-reachable part
-        a = r @ self.modal_fit.T
-        seen = slopes.double().cpu() @ self.view.T
+        a = r @ self.modes / self.n_pix ** 0.5  # least squares on the modes' surfaces
+        seen_kl = slopes.double().cpu() @ self.view.T  # B⁺C·w, KL coefficients
+        seen = seen_kl @ self.to_pupil.T
         total = r.pow(2).sum(1) / self.n_pix
         reach = dm.pow(2).sum(1) / self.n_pix
-        voltage = seen @ self.kl.T  # C·w (N, n_act): C = B(DB)⁺, so B·B⁺C·w = C·w
+        voltage = seen_kl @ self.kl.T  # C·w (N, n_act): C = B(DB)⁺, so B·B⁺C·w = C·w
         return {"residual": total.numpy(), "fitting": (total - reach).clamp(min=0).numpy(),
                 "uncontrolled": (reach - a.pow(2).sum(1)).clamp(min=0).numpy(),
-                "true": a.numpy(), "seen": seen.numpy(), "clean": (noiseless @ self.view.T).numpy(),
+                "true": a.numpy(), "seen": seen.numpy(), "clean": (noiseless @ self.view.T @ self.to_pupil.T).numpy(),
                 "reward": -voltage.pow(2).sum(1).numpy()}
 
 
@@ -178,6 +187,7 @@ def error_budget(controller: str, scenario: str = "mag0", profile: str = "ci", s
     p = {k: np.concatenate([x[k] for x in parts]) for k in parts[0]}
     increment = (commands[start:, 0] - commands[start - 1:-1, 0]).astype(np.float64) @ modal.kl_pinv.numpy().T
     kl = modal.kl.numpy()
+    seen_kl = np.linalg.solve(modal.to_pupil.numpy(), p["seen"].T).T  # the view back in KL coefficients
     weight = np.square(kl).sum(0)  # ‖B_k‖²: the reward's weight of mode k per m² of its pupil rms
     nm = lambda var: round(float(np.sqrt(np.mean(var))) * 1e9, 1)
 
@@ -192,7 +202,7 @@ def error_budget(controller: str, scenario: str = "mag0", profile: str = "ci", s
         modes.append({"modes": f"{first}-{last}", **view(g),
                       "increment_nm": round(float(np.sqrt(np.square(increment[:, g]).sum(1).mean())) * 1e9, 1),
                       "weight": round(float(weight[g].mean() / weight.mean()), 3),
-                      "reward_share": round(float(np.square(p["seen"][:, g] @ kl[:, g].T).sum(1).mean()
+                      "reward_share": round(float(np.square(seen_kl[:, g] @ kl[:, g].T).sum(1).mean()
                                                   / -np.mean(p["reward"])), 3)})
     out = {"controller": controller, "scenario": scenario, "profile": profile, "seed": seed, "run": run.key,
            "strehl_h": summary["strehl_h"], "replay_error": float(f"{replay_error:.2g}"),
