@@ -185,7 +185,9 @@ def error_budget(controller: str, scenario: str = "mag0", profile: str = "ci", s
                 slopes = torch.full_like(slopes, float("nan"))
             parts.append(modal.split(residual, slopes))
     p = {k: np.concatenate([x[k] for x in parts]) for k in parts[0]}
-    increment = (commands[start:, 0] - commands[start - 1:-1, 0]).astype(np.float64) @ modal.kl_pinv.numpy().T
+    # the command's change per frame, on the same orthonormalised surfaces as a and â
+    increment = (commands[start:, 0] - commands[start - 1:-1, 0]).astype(np.float64) @ modal.kl_pinv.numpy().T \
+        @ modal.to_pupil.numpy().T
     kl = modal.kl.numpy()
     seen_kl = np.linalg.solve(modal.to_pupil.numpy(), p["seen"].T).T  # the view back in KL coefficients
     weight = np.square(kl).sum(0)  # ‖B_k‖²: the reward's weight of mode k per m² of its pupil rms
