@@ -35,6 +35,22 @@ def test_a_wavefront_made_of_controlled_modes_is_all_controlled_and_seen_as_it_i
     assert np.allclose(out["seen"], out["clean"])  # the slopes given are the noise-free ones
 
 
+def test_the_reward_weighs_a_mode_by_its_voltage_norm(ci_split):
+    """A static 20 nm rms of one KL mode on the DM, no turbulence: the noise-free WFS's reward
+    −‖C·w‖² is −a²·‖B_k‖² (C·D·B = B on the controlled modes; the SH linear at 20 nm), within
+    3 %, for tip and for the last mode; so the ``weight`` the budget prints is the reward's
+    own, and the last mode counts over 100× tip-tilt."""
+    plant, m = ci_split
+    weight = np.square(m.kl.numpy()).sum(0)
+    for k in (0, m.kl.shape[1] - 1):
+        c = torch.zeros(1, m.kl.shape[1], dtype=torch.float64)
+        c[0, k] = 20e-9
+        opd = plant.dm.surface((c @ m.kl.T).float()) * plant._mask_f
+        out = m.split(opd, plant.wfs.measure(opd, noise=False))
+        assert -out["reward"][0] == pytest.approx(20e-9 ** 2 * weight[k], rel=0.03)
+    assert weight[-1] > 100 * weight[0]
+
+
 def test_the_fitting_error_has_no_controlled_part_and_the_wfs_aliases_it(ci_split):
     """Turbulence less its least-squares DM fit: all of it is fitting error, none is in the
     modes (< 1e-3 nm), yet the WFS reports modes: aliasing, a third of its rms or more."""

@@ -94,8 +94,8 @@ class ModalSplit:
         variances (N,) m² of the residual, the fitting error and the uncontrolled DM shapes;
         the coefficients (N, K) m of the truth a, the view â and the noise-free view â⁰ on the
         modes' surfaces orthonormalised in KL order (B⁺C·w carried by R: m of pupil rms on
-        this DM, the KL coefficients themselves without misregistration); and the reward
-        −‖C·w‖² (N,) m²."""
+        this DM, the KL coefficients themselves without misregistration); the view's KL
+        coefficients B⁺C·w (N, K) m; and the reward −‖C·w‖² (N,) m²."""
         noiseless = self.plant.wfs.measure(residual, noise=False).double().cpu()
         r = residual.flatten(1)[:, self.inside].double().cpu()
         r = r - r.mean(1, keepdim=True)
@@ -108,7 +108,7 @@ class ModalSplit:
         voltage = seen_kl @ self.kl.T  # C·w (N, n_act): C = B(DB)⁺, so B·B⁺C·w = C·w
         return {"residual": total.numpy(), "fitting": (total - reach).clamp(min=0).numpy(),
                 "uncontrolled": (reach - a.pow(2).sum(1)).clamp(min=0).numpy(),
-                "true": a.numpy(), "seen": seen.numpy(), "clean": (noiseless @ self.view.T @ self.to_pupil.T).numpy(),
+                "true": a.numpy(), "seen": seen.numpy(), "seen_kl": seen_kl.numpy(), "clean": (noiseless @ self.view.T @ self.to_pupil.T).numpy(),
                 "reward": -voltage.pow(2).sum(1).numpy()}
 
 
@@ -189,7 +189,6 @@ def error_budget(controller: str, scenario: str = "mag0", profile: str = "ci", s
     increment = (commands[start:, 0] - commands[start - 1:-1, 0]).astype(np.float64) @ modal.kl_pinv.numpy().T \
         @ modal.to_pupil.numpy().T
     kl = modal.kl.numpy()
-    seen_kl = np.linalg.solve(modal.to_pupil.numpy(), p["seen"].T).T  # the view back in KL coefficients
     weight = np.square(kl).sum(0)  # ‖B_k‖²: the reward's weight of mode k per m² of its pupil rms
     nm = lambda var: round(float(np.sqrt(np.mean(var))) * 1e9, 1)
 
@@ -204,7 +203,7 @@ def error_budget(controller: str, scenario: str = "mag0", profile: str = "ci", s
         modes.append({"modes": f"{first}-{last}", **view(g),
                       "increment_nm": round(float(np.sqrt(np.square(increment[:, g]).sum(1).mean())) * 1e9, 1),
                       "weight": round(float(weight[g].mean() / weight.mean()), 3),
-                      "reward_share": round(float(np.square(seen_kl[:, g] @ kl[:, g].T).sum(1).mean()
+                      "reward_share": round(float(np.square(p["seen_kl"][:, g] @ kl[:, g].T).sum(1).mean()
                                                   / -np.mean(p["reward"])), 3)})
     out = {"controller": controller, "scenario": scenario, "profile": profile, "seed": seed, "run": run.key,
            "strehl_h": summary["strehl_h"], "replay_error": float(f"{replay_error:.2g}"),
