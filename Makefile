@@ -92,9 +92,11 @@ regress: setup
 update-reference: setup
 	$(VENV)/bin/aobench report update-reference --profile ci
 
+# each paper run is archived as it finishes (results/archive/paper/, tracked: commit it)
 paper: setup
 	$(VENV)/bin/aobench report tables --profile paper
 	$(VENV)/bin/aobench report figures --profile paper
+	@echo "the paper runs are in results/archive/paper/: commit them to keep them (docs/RUNS.md)"
 
 clean:
 	rm -rf $(VENV) results/demo

@@ -142,6 +142,19 @@ def cmd_runs(a):
            f" {str(r['threads'] or '?'):>7s}  {r['realtime']}" for r in rs] + [f"{len(rs)} runs"]))
 
 
+def cmd_archive(a):
+    from pathlib import Path
+    from suite.archive import archive_runs, default_archive_root
+    from suite.store import RunStore
+    root = Path(a.archive) if a.archive is not None else default_archive_root()
+    if root is None or str(root) in ("", "."):
+        raise AobenchError("--archive: give a folder (the archive is off: $AOBENCH_ARCHIVE is empty)")
+    added, kept = archive_runs(RunStore(a.store, archive=None), root, a.profile_filter, a.scenario_filter,
+                               a.controller_filter)
+    _print({"archive": str(root), "added": added, "already_there": kept}, a.json,
+           lambda d: f"archived {added} run(s) into {root}/ ({kept} already there); commit them to keep them")
+
+
 def cmd_sweep(a):
     from suite.sweep import expand, parse_seeds, sweep
     overrides, settings = _split_set(a.set)
@@ -167,7 +180,8 @@ def _names(items, option=None):
 
 def cmd_report(a):
     from suite import report
-    from suite.store import RunStore, check_folder
+    from suite.run_folder import check_folder
+    from suite.store import RunStore
     from_runs = a.what in ("tables", "figures", "realtime", "fig8", *report.FIGURES)  # drawn or tabled from runs
     if a.stored_only and not from_runs:
         raise AobenchError(f"--stored-only applies to tables, figures, realtime and fig8, not to {a.what}")
@@ -269,7 +283,7 @@ def cmd_controllers(a):
 
 
 def cmd_demo(a):
-    from suite.store import check_folder
+    from suite.run_folder import check_folder
     from suite.tools.demo import demo
     check_folder(a.out, "--out", "the demo's table and figure are written there")
     demo(a.scenario, a.profile, a.out, seed=a.seed, device=a.device)
@@ -334,6 +348,15 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--store", default=None, help="run store folder (default $AOBENCH_STORE or results/store)")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=cmd_runs)
+
+    sp = sub.add_parser("archive", help="copy stored runs into the tracked archive (results/archive)")
+    sp.add_argument("--scenario", dest="scenario_filter", default=None)
+    sp.add_argument("--controller", dest="controller_filter", default=None)
+    sp.add_argument("--profile", dest="profile_filter", default=None)
+    sp.add_argument("--store", default=None, help="run store folder (default $AOBENCH_STORE or results/store)")
+    sp.add_argument("--archive", default=None, help="archive folder (default $AOBENCH_ARCHIVE or results/archive)")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_archive)
 
     sp = sub.add_parser("sweep", help="run scenarios × controllers × seeds into the store (parallel)")
     sp.add_argument("--scenarios", nargs="+", required=True, help="scenario names (space or comma separated)")

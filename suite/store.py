@@ -29,7 +29,6 @@ import json
 import math
 import os
 from pathlib import Path
-import re
 import shutil
 import socket
 import sqlite3
@@ -39,9 +38,10 @@ import time
 import numpy as np
 
 from .errors import AobenchError
+from .run_folder import check_folder, damage
 from .version import code_version, controller_source
 
-__all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "check_folder", "default_store_root", "measured_latency_ms", "realtime_label",
+__all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "default_store_root", "measured_latency_ms", "realtime_label",
            "parse_row_name", "realtime_frames", "row_name"]
 
 RUN_FORMAT = 1
@@ -51,20 +51,6 @@ _HOST = socket.gethostname().replace("-", "_")
 def default_store_root() -> Path:
     """``$AOBENCH_STORE`` or ``results/store`` in the working directory."""
     return Path(os.environ.get("AOBENCH_STORE", "results/store"))
-
-
-def check_folder(root, option: str = "--store", why: str = "the store writes its index and locks there") -> Path:
-    """Create the folder that ``option`` names, or say in one line why nothing can be written there."""
-    root = Path(root)
-    if root.exists() and not root.is_dir():
-        raise AobenchError(f"{option} {root}: is a file, not a folder")
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise AobenchError(f"{option} {root}: cannot create the folder ({e.strerror})") from None
-    if not os.access(root, os.W_OK | os.X_OK):
-        raise AobenchError(f"{option} {root}: not writable ({why})")
-    return root
 
 
 @dataclass(frozen=True)
@@ -264,31 +250,6 @@ class RunInterrupted(KeyboardInterrupt):
         self.kept = kept
 
 
-_KEY = re.compile(r"^[0-9a-f]{16}$")
-#: the files a complete run folder has (``contrast.npy`` and ``telemetry.mcap`` are optional)
-_RUN_FILES = ("config.json", "summary.json", "frames.npz", "learning.json")
-
-
-def _damage(p: Path) -> str | None:
-    """Why the folder ``p`` is not a complete run (None: it is one)."""
-    if not _KEY.match(p.name):
-        return "not a run folder (its name is no run key)"
-    missing = [f for f in _RUN_FILES if not (p / f).is_file()]
-    if missing:
-        return f"missing {', '.join(missing)}"
-    try:
-        summary = json.loads((p / "summary.json").read_text())
-        json.loads((p / "config.json").read_text())
-    except (OSError, ValueError) as e:
-        return f"unreadable JSON ({type(e).__name__})"
-    if not isinstance(summary, dict) or any(k not in summary for k in _SUMMARY_KEYS):
-        return "summary.json lacks the run's fields"
-    return None
-
-
-_SUMMARY_KEYS = ("scenario", "profile", "controller", "seed", "device", "strehl_h", "residual_rms_nm", "stable")
-
-
 class RunStore:
     """Runs on disk under ``root`` (default :func:`default_store_root`), with an SQLite index.
 
@@ -296,15 +257,21 @@ class RunStore:
     skipped: it is listed by :meth:`damaged`, never indexed, never served; asking for its
     run computes it again. ``index.sqlite`` is derived data: a corrupt one is rebuilt from
     the folders with a warning. Two processes asking for the same run compute it once: the
-    second waits on the run's lock (``.locks/<key>.lock``, ``fcntl``) and reuses it.
+    second waits on the run's lock (``.locks/<key>.lock``, ``fcntl``) and reuses it. The
+    runs of ``archive`` (:mod:`suite.archive`; "default": ``$AOBENCH_ARCHIVE`` or
+    ``results/archive``, None: none) that the store lacks are copied in when it opens
+    (their keys: ``restored``), and each new run of an archived profile is copied there.
     """
 
-    def __init__(self, root=None):
+    def __init__(self, root=None, archive="default"):
+        from .archive import default_archive_root, restore
         if root is not None and str(root) == "" or root is None and os.environ.get("AOBENCH_STORE") == "":
             raise AobenchError("--store '': give a folder")
         self.root = Path(root) if root is not None else default_store_root()
         check_folder(self.root)
         self._clean_dead_temporaries()
+        self.archive = default_archive_root() if archive == "default" else archive
+        self.restored = restore(self, self.archive)
         self.sync_index()
 
     # -- index -------------------------------------------------------------------------
@@ -335,11 +302,11 @@ class RunStore:
 
     def damaged(self) -> dict[str, str]:
         """{folder name: why} of the folders that are not complete runs."""
-        return {p.name: why for p in self._folders() if (why := _damage(p))}
+        return {p.name: why for p in self._folders() if (why := damage(p))}
 
     def sync_index(self) -> None:
         """Make the index list exactly the complete run folders."""
-        complete = {p.name for p in self._folders() if _damage(p) is None}
+        complete = {p.name for p in self._folders() if damage(p) is None}
         con = self._db()
         with con:
             indexed = {k for (k,) in con.execute("SELECT key FROM runs")}
@@ -405,7 +372,7 @@ class RunStore:
     def has(self, spec: RunSpec) -> bool:
         """Whether the store holds the complete run of ``spec``."""
         p = self.root / spec.key()
-        return p.is_dir() and _damage(p) is None
+        return p.is_dir() and damage(p) is None
 
     def load(self, key: str) -> StoredRun:
         """The complete run ``key``, read whole under its shared lock (a run being replaced
@@ -417,7 +384,7 @@ class RunStore:
         p = self.root / key
         if not p.is_dir():
             raise AobenchError(f"no run {key} in the store {self.root}")
-        if why := _damage(p):
+        if why := damage(p):
             raise AobenchError(f"run {key} in the store {self.root} is damaged: {why}")
         run = StoredRun(key, p, json.loads((p / "summary.json").read_text()),
                         json.loads((p / "config.json").read_text()))
@@ -429,7 +396,9 @@ class RunStore:
         While one process computes a run, another asking for it waits and reuses it."""
         key = spec.key()
         if not force and self.has(spec):
-            return self._reused(self.load(key))
+            run = self._reused(self.load(key))
+            self._archive(run)
+            return run
         from .runner import resolve_device
         resolve_device(spec.device)  # a CUDA run not stored needs a CUDA device here
         with self._lock(key, exclusive=True):
@@ -445,7 +414,34 @@ class RunStore:
                 raise RunInterrupted(self._keep_telemetry(tmp, key)) from None
             finally:
                 shutil.rmtree(tmp, ignore_errors=True)
-            return self._read(key)
+            run = self._read(key)
+        self._archive(run)
+        return run
+
+    def _archive(self, run: StoredRun) -> None:
+        """A run of an archived profile → the archive, if not there (a failure is a warning: the run is stored)."""
+        from .archive import ARCHIVED_PROFILES, archive_run
+        if self.archive is None or run.summary["profile"] not in ARCHIVED_PROFILES:
+            return
+        try:
+            archive_run(run, self.archive)
+        except AobenchError as e:
+            print(f"aobench: warning: run {run.key} is stored but not archived: {e}", file=sys.stderr)
+
+    def adopt(self, source: Path, key: str) -> bool:
+        """Copy the complete run folder ``source`` in as run ``key`` if the store lacks it
+        (atomically, under the run's lock, as a computed run is published); whether it did."""
+        with self._lock(key, exclusive=True):
+            if (self.root / key).is_dir() and damage(self.root / key) is None:
+                return False
+            tmp = self.root / f".tmp-{_HOST}-{os.getpid()}-{key}"
+            shutil.rmtree(tmp, ignore_errors=True)
+            try:
+                shutil.copytree(source, tmp)
+                self._publish(tmp, key)
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+        return True
 
     @staticmethod
     def _reused(run: StoredRun) -> StoredRun:

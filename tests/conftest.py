@@ -24,3 +24,4 @@ def _isolated_cache(tmp_path_factory):
     else:
         os.environ["AOBENCH_CACHE"] = str(tmp_path_factory.mktemp("aobench-cache"))
     os.environ["AOBENCH_STORE"] = str(tmp_path_factory.mktemp("aobench-store"))
+    os.environ["AOBENCH_ARCHIVE"] = ""  # off: a test archives into folders it names

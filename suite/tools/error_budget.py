@@ -254,7 +254,7 @@ def main(argv=None):
     try:
         if a.plot:  # a folder that cannot take the figure stops before the replays
             from pathlib import Path
-            from suite.store import check_folder
+            from suite.run_folder import check_folder
             check_folder(Path(a.plot).parent, "--plot", "the figure is written there")
         rows = [error_budget(c, a.scenario, a.profile, a.seed, per_mode=bool(a.plot)) for c in a.controllers]
     except AobenchError as e:

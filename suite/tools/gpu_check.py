@@ -24,7 +24,7 @@ from pathlib import Path
 import torch
 
 from ..errors import AobenchError
-from ..store import check_folder
+from ..run_folder import check_folder
 from .bench import host
 
 __all__ = ["PARTS", "main"]
