@@ -1,7 +1,8 @@
 """The run archive: finished runs kept in git, so a fresh clone holds every long measurement that landed.
 
 The run store (``results/store/``) is not tracked; a run that took an hour is lost with the
-checkout that computed it. ``aobench archive`` copies complete runs into
+checkout that computed it. The store copies each run of a profile in
+:data:`ARCHIVED_PROFILES` (``paper``), and ``aobench archive`` any other complete run, into
 ``results/archive/<profile>/<key>/`` (tracked): the store's files without the telemetry
 (``config.json``, ``summary.json``, ``learning.json``, ``contrast.npy`` and ``frames.npz``,
 the last re-saved with ``np.savez_compressed``: the same arrays, bit for bit). Every store
@@ -14,7 +15,6 @@ hashes to its name (a hand-edited or truncated entry is skipped with one warning
 directory); an empty value switches it off (CI's regression recomputes its runs).
 """
 
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -24,7 +24,7 @@ import sys
 import numpy as np
 
 from .errors import AobenchError
-from .run_folder import check_folder, damage
+from .run_folder import check_folder, config_key, damage
 
 __all__ = ["ARCHIVED_PROFILES", "archive_run", "archive_runs", "archived", "default_archive_root", "restore"]
 
@@ -39,11 +39,6 @@ def default_archive_root() -> Path | None:
     """``$AOBENCH_ARCHIVE`` or ``results/archive``; None when the variable is set empty (off)."""
     root = os.environ.get("AOBENCH_ARCHIVE", "results/archive")
     return Path(root) if root else None
-
-
-def config_key(config: dict) -> str:
-    """The run key of a stored ``config.json``: the hash :meth:`suite.store.RunSpec.key` takes."""
-    return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def _why_not_restored(path: Path) -> str | None:

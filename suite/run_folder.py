@@ -2,6 +2,7 @@
 run store (``suite/store.py``), the run archive (``suite/archive.py``) and the commands
 that write files."""
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -9,7 +10,7 @@ import re
 
 from .errors import AobenchError
 
-__all__ = ["RUN_FILES", "check_folder", "damage"]
+__all__ = ["RUN_FILES", "check_folder", "config_key", "damage"]
 
 
 def check_folder(root, option: str = "--store", why: str = "the store writes its index and locks there") -> Path:
@@ -24,6 +25,11 @@ def check_folder(root, option: str = "--store", why: str = "the store writes its
     if not os.access(root, os.W_OK | os.X_OK):
         raise AobenchError(f"{option} {root}: not writable ({why})")
     return root
+
+
+def config_key(config: dict) -> str:
+    """A run's key: the first 16 hex digits of the SHA-256 of its config (``config.json``) as sorted JSON."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 KEY = re.compile(r"^[0-9a-f]{16}$")

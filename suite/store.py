@@ -24,7 +24,6 @@ from dataclasses import asdict, dataclass, field, replace
 import contextlib
 import fcntl
 import functools
-import hashlib
 import json
 import math
 import os
@@ -38,7 +37,7 @@ import time
 import numpy as np
 
 from .errors import AobenchError
-from .run_folder import check_folder, damage
+from .run_folder import check_folder, config_key, damage
 from .version import code_version, controller_source
 
 __all__ = ["RunInterrupted", "RunSpec", "RunStore", "StoredRun", "default_store_root", "measured_latency_ms", "realtime_label",
@@ -131,7 +130,7 @@ class RunSpec:
         return replace(self, realtime="off", compute_speedup=1.0, latency_ms=None)
 
     def key(self) -> str:
-        return hashlib.sha256(json.dumps(self.config(), sort_keys=True, default=str).encode()).hexdigest()[:16]
+        return config_key(self.config())
 
     def label(self) -> str:
         return f"{self.scenario}/{self.profile}/{self.controller}/seed {self.seed}"

@@ -9,7 +9,8 @@ import pytest
 
 import suite.archive
 import suite.runner
-from suite.archive import archive_run, archive_runs, archived, config_key
+from suite.archive import archive_run, archive_runs, archived
+from suite.run_folder import config_key
 from suite.cli import main
 from suite.store import RunSpec, RunStore
 
@@ -95,3 +96,28 @@ def test_archive_cli_into_a_file_is_one_error_line(tmp_path, stored, capsys):
     assert main(["archive", "--store", str(tmp_path / "store"), "--archive", str(tmp_path / "afile")]) != 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is a file, not a folder" in err[0]
+
+
+def test_the_committed_paper_tables_are_what_the_archived_runs_give():
+    """Each row of results/tables/paper/strehl.csv whose seeds the archive holds, as runs the
+    current code would reuse, has their mean Strehl: the committed numbers reproduce from a clone."""
+    import csv
+    from pathlib import Path
+    repo = Path(__file__).resolve().parents[1]
+    runs = {}
+    for key, path in archived(repo / "results" / "archive").items():
+        cfg = json.loads((path / "config.json").read_text())
+        if cfg["profile"] != "paper" or cfg["settings"] or cfg["realtime"] != "off" or cfg["frames"] is not None:
+            continue
+        spec = RunSpec(cfg["scenario_name"], cfg["controller"], "paper", cfg["seed"], threads=cfg["threads"])
+        if spec.key() == key:  # else a run of older code, which the tables no longer read
+            strehl = json.loads((path / "summary.json").read_text())["strehl_h"]
+            runs.setdefault((spec.scenario, spec.controller), {})[spec.seed] = strehl[0] if isinstance(strehl, list) else strehl
+    with open(repo / "results" / "tables" / "paper" / "strehl.csv") as f:
+        rows = [r for r in csv.DictReader(f) if set(runs.get((r["scenario"], r["controller"]), {})) ==
+                set(range(int(r["seeds"])))]
+    if not rows:
+        pytest.skip("no row of the paper tables has all its runs archived at this code")
+    for r in rows:
+        seeds = runs[(r["scenario"], r["controller"])]
+        assert round(float(np.mean(list(seeds.values()))), 4) == pytest.approx(float(r["strehl_mean"]), abs=1e-12), r

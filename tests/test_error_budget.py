@@ -159,3 +159,12 @@ def test_the_theoretical_limit_nulls_its_noise_free_view_so_its_controlled_resid
     for m in r["modes"] + [r]:
         assert m["wfs_error_nm"] == pytest.approx(m["true_nm"], rel=0.02, abs=0.2)
         assert m["cross_nm2"] == pytest.approx(-2 * m["true_nm"] ** 2, rel=0.04)
+
+
+def test_a_run_without_telemetry_is_one_error_line(tmp_path):
+    """A run restored from the archive has no telemetry, so nothing to replay: one line saying how to get it."""
+    store = RunStore(tmp_path, archive=None)
+    run = store.get(RunSpec("mag9", "integrator", "ci", 3, settings={"gain": 0.5}, frames=40), progress=False)
+    run.telemetry_path.unlink()
+    with pytest.raises(AobenchError, match="has no telemetry.*restored from the archive.*--force"):
+        error_budget("integrator", "mag9", "ci", 3, settings={"gain": 0.5}, frames=40, store=store)

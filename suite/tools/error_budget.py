@@ -147,7 +147,8 @@ def _stored(spec, store):
                            f"{', with the same settings and frames' if spec.settings or spec.frames else ''})")
     run = store.load(spec.key())
     if run.telemetry_path is None:
-        raise AobenchError(f"run {run.key} has no telemetry: its commands cannot be replayed")
+        raise AobenchError(f"run {run.key} has no telemetry: its commands cannot be replayed (a run restored "
+                           "from the archive keeps none; recompute it with `aobench run … --force`)")
     return run
 
 
