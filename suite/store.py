@@ -271,6 +271,9 @@ class RunStore:
         self._clean_dead_temporaries()
         self.archive = default_archive_root() if archive == "default" else archive
         self.restored = restore(self, self.archive)
+        if self.restored:
+            print(f"aobench: restored {len(self.restored)} run(s) from the archive {self.archive} into the store "
+                  f"{self.root}", file=sys.stderr)
         self.sync_index()
 
     # -- index -------------------------------------------------------------------------

@@ -54,7 +54,8 @@ def test_a_damaged_or_edited_archived_run_is_skipped_with_one_warning(tmp_path, 
     store = RunStore(tmp_path / "fresh", archive=root)
     assert store.restored == [stored.key]
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 2 and "hashes to" in err[0] and "missing" in err[1]
+    assert len(err) == 3 and "hashes to" in err[0] and "missing" in err[1]
+    assert err[2] == f"aobench: restored 1 run(s) from the archive {root} into the store {tmp_path / 'fresh'}"
     assert list(archived(root)) == [stored.key]
 
 
