@@ -106,7 +106,6 @@ def archive_run(run, root: Path) -> bool:
     except OSError as e:
         if dest.is_dir() and _why_not_restored(dest) is None:
             return False  # another process archived it meanwhile
-
         raise AobenchError(f"--archive {root}: cannot write {dest} ({e.strerror})") from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
