@@ -52,6 +52,13 @@ def _why_not_restored(path: Path) -> str | None:
     return None if key == path.name else f"its config.json hashes to {key}, not to its name"
 
 
+def _restorable(path: Path) -> bool:
+    """Whether the archived folder ``path`` can be restored; if not, one warning line says why."""
+    if why := _why_not_restored(path):
+        print(f"aobench: warning: the archived run {path} is skipped: {why}", file=sys.stderr)
+    return why is None
+
+
 def _folders(root: Path | None) -> list[Path]:
     """The run folders under ``root`` (``<profile>/<key>/``), in name order."""
     if root is None or not Path(root).is_dir():
@@ -63,13 +70,7 @@ def _folders(root: Path | None) -> list[Path]:
 
 def archived(root: Path | None) -> dict[str, Path]:
     """{key: folder} of the complete archived runs under ``root``; a damaged one is named on stderr."""
-    runs = {}
-    for path in _folders(root):
-        if why := _why_not_restored(path):
-            print(f"aobench: warning: the archived run {path} is skipped: {why}", file=sys.stderr)
-        else:
-            runs.setdefault(path.name, path)
-    return runs
+    return {path.name: path for path in _folders(root) if _restorable(path)}  # a key names one profile
 
 
 def restore(store, root: Path | None) -> list[str]:
@@ -78,9 +79,7 @@ def restore(store, root: Path | None) -> list[str]:
     for path in _folders(root):
         if damage(store.root / path.name) is None:
             continue
-        if why := _why_not_restored(path):
-            print(f"aobench: warning: the archived run {path} is skipped: {why}", file=sys.stderr)
-        elif store.adopt(path, path.name):
+        if _restorable(path) and store.adopt(path, path.name):
             restored.append(path.name)
     return restored
 
