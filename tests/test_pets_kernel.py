@@ -20,11 +20,18 @@ KERNEL_UNAVAILABLE = planner.cpu_kernel_unavailable(planner_settings(cpu_kernel=
 
 
 @pytest.mark.skipif(KERNEL_UNAVAILABLE is not None, reason=str(KERNEL_UNAVAILABLE))
-@pytest.mark.parametrize("horizon, hidden, linear_skip, predicts_change", [(2, 8, True, True), (1, 5, False, False)])
+@pytest.mark.parametrize("horizon, hidden, linear_skip, predicts_change, lanes",
+                         [(2, 8, True, True, None), (1, 5, False, False, None),
+                          (2, 8, True, True, 4), (2, 8, True, True, 8), (2, 8, True, True, 16)])
 def test_the_cpu_kernel_gives_the_torch_paths_rewards_and_plan(monkeypatch, horizon, hidden, linear_skip,
-                                                               predicts_change):
+                                                               predicts_change, lanes):
     """A 7 × 7 grid without its corners (pixels off the actuators; rows that are no multiple of
-    the kernel's pixel tiles), two loops of 50 candidates (no multiple of its blocks of 16)."""
+    the kernel's pixel tiles), two loops of 50 candidates (no multiple of its blocks of 16);
+    at the machine's vector width and at each width forced (its own layout and tiles), so
+    every width's code is checked on any machine."""
+    if lanes:
+        native = cpu_kernel.library
+        monkeypatch.setattr(cpu_kernel, "library", lambda *shape: native(*shape, lanes=lanes))
     side = 7
     index = np.array([i for i in range(side * side) if i not in (0, side - 1, side * (side - 1), side * side - 1)])
     grid = ActuatorGrid(index, side)
@@ -35,7 +42,7 @@ def test_the_cpu_kernel_gives_the_torch_paths_rewards_and_plan(monkeypatch, hori
     cfg = planner_settings(particles=150, members=3, elites=15, iterations=3, horizon=horizon)
     kernel_cfg = dataclasses.replace(cfg, cpu_kernel=True)
     args = (model, grid, torch.eye(len(index)), state, prev, Scales(1.0, 2.0, 0.5))
-    reward_fns = []
+    reward_fns, plan_actions = [], planner._plan_actions
     monkeypatch.setattr(planner, "_plan_actions", lambda reward_fn, *_: reward_fns.append(reward_fn))
     with torch.inference_mode():
         for c in (cfg, kernel_cfg):
@@ -43,7 +50,7 @@ def test_the_cpu_kernel_gives_the_torch_paths_rewards_and_plan(monkeypatch, hori
         actions = torch.randn(2, 50, horizon, len(index))
         torch_reward, kernel_reward = (fn(actions) for fn in reward_fns)
     torch.testing.assert_close(kernel_reward, torch_reward, atol=1e-5, rtol=1e-5)
-    monkeypatch.undo()
+    monkeypatch.setattr(planner, "_plan_actions", plan_actions)  # the planner's own again (the width stays)
     with torch.inference_mode():
         fast, kernel = (plan(*args, c, torch.Generator().manual_seed(3)) for c in (cfg, kernel_cfg))
     torch.testing.assert_close(kernel, fast, atol=1e-5, rtol=1e-4)

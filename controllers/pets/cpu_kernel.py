@@ -1,8 +1,8 @@
 """The planner's reward on CPU as one compiled kernel (``cpu_kernel.cpp``).
 
 oneDNN runs the ensemble's grouped 3 × 3 convolutions of 8 maps with most of its vector
-lanes idle. The kernel lays 16 candidate action sequences along one vector instead, and
-runs every member and horizon step of a block of them in one pass, through to the reward
+lanes idle. The kernel lays 16 candidate action sequences along each pixel instead (one
+vector with AVX-512, two with AVX2, four with SSE: ``LANES`` in the source), and runs every member and horizon step of a block of them in one pass, through to the reward
 (docs/PERFORMANCE.md). It is built once per network shape (hidden maps, linear skip,
 predicted change) and machine with the C++ compiler (``$CXX``, ``g++`` or ``c++``;
 ``-O3 -march=native``) into ``cache_dir()/kernels``, loaded with ctypes (which releases
@@ -53,15 +53,19 @@ def _machine() -> str:
         return platform.processor() or platform.machine()
 
 
-def _flags(hidden: int, skip: bool, change: bool) -> list[str]:
+def _flags(hidden: int, skip: bool, change: bool, lanes: int | None = None) -> list[str]:
+    """The compiler's flags; ``lanes`` (4, 8 or 16 floats a vector) forces a vector width,
+    else the machine's widest (the tests build every width on one machine)."""
     return ["-O3", "-march=native", "-std=c++17", "-shared", "-fPIC",
-            f"-DHIDDEN={hidden}", f"-DSKIP={int(skip)}", f"-DCHANGE={int(change)}"]
+            f"-DHIDDEN={hidden}", f"-DSKIP={int(skip)}", f"-DCHANGE={int(change)}",
+            *([f"-DLANES={lanes}"] if lanes else [])]
 
 
-def kernel_path(cxx: str, hidden: int, skip: bool, change: bool) -> Path:
+def kernel_path(cxx: str, hidden: int, skip: bool, change: bool, lanes: int | None = None) -> Path:
     """Where the kernel of one network shape, compiler and machine lives (``<cache>/kernels``)."""
     from suite.calibration import cache_dir
-    key = hashlib.sha256("\0".join([SOURCE.read_text(), cxx, *_flags(hidden, skip, change), _machine()]).encode())
+    key = hashlib.sha256("\0".join([SOURCE.read_text(), cxx, *_flags(hidden, skip, change, lanes),
+                                    _machine()]).encode())
     return cache_dir() / "kernels" / f"pets_reward_{key.hexdigest()[:16]}.so"
 
 
@@ -79,21 +83,22 @@ def _sha256(path: Path) -> str:
 
 
 @functools.cache
-def library(hidden: int, skip: bool, change: bool) -> ctypes.CDLL:
-    """The kernel for one network shape, built on first use; :class:`KernelUnavailable` when it cannot be.
+def library(hidden: int, skip: bool, change: bool, lanes: int | None = None) -> ctypes.CDLL:
+    """The kernel for one network shape (and vector width: :func:`_flags`), built on first use;
+    :class:`KernelUnavailable` when it cannot be.
 
     It is loaded only if it is the file this suite built: its SHA-256, recorded beside it
     (``.so.sha256``) when it was built in a private (0700) folder, must match."""
     cxx = compiler()
     if cxx is None:
         raise KernelUnavailable("the PETS CPU kernel needs a C++ compiler (g++, c++ or $CXX) and none is on the PATH")
-    path = kernel_path(cxx, hidden, skip, change)
+    path = kernel_path(cxx, hidden, skip, change, lanes)
     digest = path.with_name(path.name + ".sha256")
     try:
         _private_folder(path.parent)
         if not path.exists():
             tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            done = subprocess.run([cxx, *_flags(hidden, skip, change), str(SOURCE), "-o", str(tmp)],
+            done = subprocess.run([cxx, *_flags(hidden, skip, change, lanes), str(SOURCE), "-o", str(tmp)],
                                   capture_output=True, text=True)
             if done.returncode:
                 raise KernelUnavailable(f"the PETS CPU kernel did not build ({cxx}): {done.stderr.strip()[-2000:]}")
