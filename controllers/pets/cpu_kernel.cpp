@@ -7,7 +7,7 @@
 // vectors of the machine's width (LANES: 16 floats with AVX-512, 8 with AVX, else 4), a pixel
 // being SUB = NB / LANES of them, so every multiply-add of a 3 × 3 convolution is one native
 // FMA with a broadcast weight (a 64-byte generic vector on an AVX2 machine is lowered through
-// the stack, 20-40× slower). A tile of XB pixels of one row keeps CO × XB accumulators in
+// the stack, about 17× slower). A tile of XB pixels of one row keeps CO × XB accumulators in
 // registers (32 vector registers with AVX-512, 16 without: the tiles below fit them); each
 // loaded input vector serves CO outputs and each weight XB pixels (oneDNN's grouped
 // convolution of 8 maps leaves most lanes idle).
