@@ -50,58 +50,69 @@ def _module_file(name: str, root: Path) -> Path | None:
 
 def controller_files(module: str, root: Path = ROOT) -> list[Path]:
     """The files under ``controllers/`` that ``module`` runs: its own, every ``controllers.*``
-    module it imports at any depth (function-level imports too), their packages'
-    ``__init__.py``, and a C++ source next to a module of the same name."""
-    seen, todo = set(), [module]
+    module it imports at any depth (function-level imports too), the ``__init__.py`` of the
+    packages they live in, and a C++ source next to a module of the same name.
+
+    A package ``__init__`` that is hashed only because a module lives in its package is not
+    followed into its own imports: those re-export a controller for the registry and run, at
+    import, the same definitions-only code that ``import controllers`` runs for every run
+    (``tests/test_architecture.py`` checks that importing the controllers changes no global
+    state). A package that is itself imported (``from ..pets import X``) is followed."""
+    hashed, followed, todo = set(), set(), [(module, True)]  # (module name, follow its imports)
     while todo:
-        name = todo.pop()
-        if name in seen or (path := _module_file(name, root)) is None:
+        name, follow = todo.pop()
+        if name in followed or (not follow and name in hashed) or (path := _module_file(name, root)) is None:
             continue
-        seen.add(name)
-        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        hashed.add(name)
         parts = name.split(".")
-        todo += [".".join(parts[:i]) for i in range(2, len(parts))]  # the packages it lives in
+        todo += [(".".join(parts[:i]), False) for i in range(2, len(parts))]  # the packages it lives in
+        if not follow:
+            continue
+        followed.add(name)
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Import):
-                todo += [a.name for a in node.names]
+                todo += [(a.name, True) for a in node.names]
             elif isinstance(node, ast.ImportFrom):
                 base = node.module or ""
                 if node.level:
                     up = package.split(".")[: len(package.split(".")) - node.level + 1]
                     base = ".".join(up + ([base] if base else []))
-                todo += [base] + [f"{base}.{a.name}" for a in node.names]
-    files = [p for name in seen if (p := _module_file(name, root))]
+                todo += [(base, True)] + [(f"{base}.{a.name}", True) for a in node.names]
+    files = [p for name in hashed if (p := _module_file(name, root))]
     files += [p.with_suffix(".cpp") for p in files if p.with_suffix(".cpp").is_file()]
     return sorted(set(files))
 
 
-def _hash(files: list[Path]) -> str:
+def _hash(files: list[Path], root: Path = ROOT) -> str:
     h = hashlib.sha256()
     for p in sorted(set(files)):
-        h.update(str(p.relative_to(ROOT)).encode())
+        h.update(str(p.relative_to(root)).encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:12]
 
 
 @functools.cache
-def code_version(controller: str | None = None) -> str:
+def code_version(controller: str | None = None, root: Path = ROOT) -> str:
     """First 12 hex digits of the SHA-256 (paths and bytes) of what a run of ``controller``
     computes with: :data:`PLANT_SOURCES` and :func:`controller_files` of its module and of
     the controllers it borrows tuned values from. ``None``: every file of :data:`RUN_SOURCES`.
+    ``root``: the checkout whose files are hashed (another one, e.g. ``git archive REV``,
+    gives the key that revision's runs carry; module names come from this one's registry).
     A plugin's own code is keyed by :func:`controller_source`."""
     if controller is None:
-        return _hash(_files())
+        return _hash(_files(root), root)
     from controllers.base import get_controller
 
-    files, todo, done = _files(sources=PLANT_SOURCES), [controller], set()
+    files, todo, done = _files(root, PLANT_SOURCES), [controller], set()
     while todo:
         name = todo.pop()
         if name not in done:
             done.add(name)
             cls = get_controller(name)
-            files += controller_files(cls.__module__)
+            files += controller_files(cls.__module__, root)
             todo += list(cls.borrowed.values())
-    return _hash(files)
+    return _hash(files, root)
 
 
 def controller_source(cls) -> str:

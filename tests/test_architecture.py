@@ -1,7 +1,7 @@
 """The rooms' one-way arrows (docs/ARCHITECTURE.md), read from the sources with ``ast``:
 controllers never import the plant, the loop, the store or telemetry; no import cycle among
 ``suite`` modules; the core never imports the tools; ``code_version`` hashes every module a
-run imports, and no tool."""
+run imports (a package ``__init__``'s re-exports aside, which change no state), and no tool."""
 
 import ast
 from pathlib import Path
@@ -161,7 +161,7 @@ def test_editing_one_controller_leaves_the_others_runs_valid(monkeypatch):
     the integrator's file keys the controllers that borrow its tuned gain; the plant keys all."""
     import suite.version as version
 
-    monkeypatch.setattr(version, "_hash", lambda files: frozenset(str(p.relative_to(ROOT)) for p in files))
+    monkeypatch.setattr(version, "_hash", lambda files, root: frozenset(str(p.relative_to(root)) for p in files))
     version.code_version.cache_clear()
     try:
         files = {n: version.code_version(n) for n in ("integrator", "lqg", "eof", "pets", "po4ao", "theoretical")}
@@ -172,7 +172,59 @@ def test_editing_one_controller_leaves_the_others_runs_valid(monkeypatch):
     assert sorted(n for n, f in files.items() if "controllers/integrator.py" in f) == ["eof", "integrator", "lqg",
                                                                                        "pets", "po4ao"]
     assert "controllers/pets/cpu_kernel.cpp" in files["pets"]
+    # PO4AO runs the PETS model, grid and least squares, not the PETS controller or kernel
+    assert {"controllers/pets/model.py", "controllers/pets/__init__.py"} <= files["po4ao"]
+    assert not {"controllers/pets/controller.py", "controllers/pets/cpu_kernel.cpp"} & files["po4ao"]
     assert not any("controllers/lqg.py" in files[n] for n in ("integrator", "eof", "theoretical"))
+
+
+def test_a_parent_package_is_hashed_but_not_followed_and_an_imported_one_is_followed(tmp_path):
+    """``controllers.b.m`` imports ``controllers.a.x``: ``a/__init__.py`` is hashed, and what it
+    imports for re-export (``a/y.py``) is not; ``from ..a import Y`` follows ``a/__init__``."""
+    def tree(import_line: str) -> list[str]:
+        root = tmp_path / str(len(list(tmp_path.iterdir())))
+        for rel, text in {"controllers/__init__.py": "from . import a, b\n", "controllers/a/__init__.py": "from .y import Y\n",
+                          "controllers/a/x.py": "X = 1\n", "controllers/a/y.py": "Y = 2\n",
+                          "controllers/b/__init__.py": "", "controllers/b/m.py": import_line}.items():
+            (root / rel).parent.mkdir(parents=True, exist_ok=True)
+            (root / rel).write_text(text)
+        return sorted(str(p.relative_to(root)) for p in controller_files("controllers.b.m", root))
+
+    assert tree("from ..a.x import X\n") == ["controllers/a/__init__.py", "controllers/a/x.py",
+                                               "controllers/b/__init__.py", "controllers/b/m.py"]
+    assert "controllers/a/y.py" in tree("from ..a import Y\n")
+    assert "controllers/a/y.py" in tree("def f():\n    from controllers.a import y\n")
+
+
+GLOBAL_STATE = """
+import hashlib, os, random, sys
+import numpy as np, torch
+def state():
+    return {"dtype": str(torch.get_default_dtype()), "device": str(torch.get_default_device()),
+            "threads": torch.get_num_threads(), "interop": torch.get_num_interop_threads(),
+            "torch_rng": hashlib.sha256(torch.random.get_rng_state().numpy().tobytes()).hexdigest(),
+            "numpy_rng": hashlib.sha256(repr(np.random.get_state()).encode()).hexdigest(),
+            "random": hashlib.sha256(repr(random.getstate()).encode()).hexdigest(), "numpy_err": np.geterr(),
+            "deterministic": torch.are_deterministic_algorithms_enabled(), "grad": torch.is_grad_enabled(),
+            "matmul": torch.get_float32_matmul_precision(), "cudnn": torch.backends.cudnn.benchmark,
+            "env": dict(os.environ)}
+before = state()
+import controllers
+after = state()
+print([k for k in before if before[k] != after[k]])
+"""
+
+
+def test_importing_the_controllers_changes_no_global_state():
+    """Every run imports every controller (the registry), and :func:`controller_files` does not
+    hash what a package ``__init__`` re-exports: both are sound only while importing a
+    controller's code defines things and changes nothing a run computes with."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", GLOBAL_STATE], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]", f"importing controllers changed: {r.stdout}"
 
 
 def test_every_package_ships_in_the_distribution():
