@@ -58,12 +58,12 @@ def controller_files(module: str, root: Path = ROOT) -> list[Path]:
     import, the same definitions-only code that ``import controllers`` runs for every run
     (``tests/test_architecture.py`` checks that importing the controllers changes no global
     state). A package that is itself imported (``from ..pets import X``) is followed."""
-    hashed, followed, todo = set(), set(), [(module, True)]  # (module name, follow its imports)
+    hashed, followed, todo = {}, set(), [(module, True)]  # hashed: {module name: file}; todo: (name, follow its imports)
     while todo:
         name, follow = todo.pop()
         if name in followed or (not follow and name in hashed) or (path := _module_file(name, root)) is None:
             continue
-        hashed.add(name)
+        hashed[name] = path
         parts = name.split(".")
         todo += [(".".join(parts[:i]), False) for i in range(2, len(parts))]  # the packages it lives in
         if not follow:
@@ -79,7 +79,7 @@ def controller_files(module: str, root: Path = ROOT) -> list[Path]:
                     up = package.split(".")[: len(package.split(".")) - node.level + 1]
                     base = ".".join(up + ([base] if base else []))
                 todo += [(base, True)] + [(f"{base}.{a.name}", True) for a in node.names]
-    files = [p for name in hashed if (p := _module_file(name, root))]
+    files = list(hashed.values())
     files += [p.with_suffix(".cpp") for p in files if p.with_suffix(".cpp").is_file()]
     return sorted(set(files))
 

@@ -197,7 +197,7 @@ def test_a_parent_package_is_hashed_but_not_followed_and_an_imported_one_is_foll
 
 
 GLOBAL_STATE = """
-import hashlib, os, random, sys
+import hashlib, os, random
 import numpy as np, torch
 def state():
     return {"dtype": str(torch.get_default_dtype()), "device": str(torch.get_default_device()),
