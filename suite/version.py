@@ -8,16 +8,23 @@ stored run and tuning stale; editing one controller only its own (and its borrow
 Tools, the store, the CLI and the reports are left out (they do not change numbers).
 Scenario and profile files are not hashed here: a run's key holds the resolved scenario
 itself, so a new or edited TOML changes only the runs it describes.
+
+What is hashed of a file is what runs (:func:`runnable_text`): a Python module's syntax tree
+without its docstrings and bare string statements, a C++ source without its comments, its
+whitespace collapsed. Comments, docstrings and formatting never move a key; any change to
+code does, even one that cannot change a number (a refactor: re-key the archive with
+``python -m suite.tools.rekey`` after showing a sample of runs bit-identical).
 """
 
 import ast
 import functools
+import re
 import hashlib
 from importlib import metadata
 import inspect
 from pathlib import Path
 
-__all__ = ["RUN_SOURCES", "PLANT_SOURCES", "code_version", "controller_files", "controller_source"]
+__all__ = ["RUN_SOURCES", "PLANT_SOURCES", "code_version", "controller_files", "controller_source", "runnable_text"]
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -84,17 +91,55 @@ def controller_files(module: str, root: Path = ROOT) -> list[Path]:
     return sorted(set(files))
 
 
+def _tree_text(node) -> str:
+    """A syntax tree as text: node types and their fields, leaving out empty ones (``None``,
+    ``[]``), so that a field a newer Python adds empty (``type_params``) leaves the text as it
+    was; no line numbers (formatting)."""
+    if isinstance(node, ast.AST):
+        fields = ",".join(f"{name}={_tree_text(value)}" for name, value in ast.iter_fields(node)
+                          if value is not None and not (isinstance(value, list) and not value))
+        return f"{type(node).__name__}({fields})"
+    if isinstance(node, list):
+        return "[" + ",".join(map(_tree_text, node)) + "]"
+    return repr(node)
+
+
+def _is_string_statement(node: ast.AST) -> bool:
+    """A docstring or any other bare string statement: it runs nothing."""
+    return isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant) and isinstance(node.value.value, str)
+
+
+#: a C++ comment, or a string or character literal (kept: a ``//`` inside one is no comment)
+_CPP_TOKEN = re.compile(r'//[^\n]*|/\*.*?\*/|"(?:\\.|[^"\\\n])*"|\'(?:\\.|[^\'\\\n])*\'', re.S)
+
+
+def runnable_text(path: Path) -> bytes:
+    """What of the source file ``path`` runs, as bytes to hash: a ``.py`` file's syntax tree
+    (:func:`_tree_text`) without docstrings and bare string statements; any other file
+    (the PETS kernel's C++) without ``//`` and ``/* */`` comments, each run of whitespace one space."""
+    text = path.read_text()
+    if path.suffix != ".py":
+        text = _CPP_TOKEN.sub(lambda m: " " if m.group().startswith("/") else m.group(), text)
+        return " ".join(text.split()).encode()
+    tree = ast.parse(text, filename=str(path))
+    for node in ast.walk(tree):
+        for name in ("body", "orelse", "finalbody"):
+            if isinstance(body := getattr(node, name, None), list):
+                setattr(node, name, [n for n in body if not _is_string_statement(n)])
+    return _tree_text(tree).encode()
+
+
 def _hash(files: list[Path], root: Path = ROOT) -> str:
+    """First 12 hex digits of the SHA-256 of each file's path and :func:`runnable_text`."""
     h = hashlib.sha256()
     for p in sorted(set(files)):
-        h.update(str(p.relative_to(root)).encode())
-        h.update(p.read_bytes())
+        h.update(str(p.relative_to(root)).encode() + b"\0" + runnable_text(p) + b"\0")
     return h.hexdigest()[:12]
 
 
 @functools.cache
 def code_version(controller: str | None = None, root: Path = ROOT) -> str:
-    """First 12 hex digits of the SHA-256 (paths and bytes) of what a run of ``controller``
+    """First 12 hex digits of the SHA-256 (paths and runnable text) of what a run of ``controller``
     computes with: :data:`PLANT_SOURCES` and :func:`controller_files` of its module and of
     the controllers it borrows tuned values from. ``None``: every file of :data:`RUN_SOURCES`.
     ``root``: the checkout whose files are hashed (another one, e.g. ``git archive REV``,
