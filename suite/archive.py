@@ -2,7 +2,8 @@
 
 The run store (``results/store/``) is not tracked; a run that took an hour is lost with the
 checkout that computed it. The store copies each run of a profile in
-:data:`ARCHIVED_PROFILES` (``paper``), and ``aobench archive`` any other complete run, into
+:data:`ARCHIVED_PROFILES` that a table can plan (:func:`archived_automatically`), and
+``aobench archive`` any other complete run, into
 ``results/archive/<profile>/<key>/`` (tracked): the store's files without the telemetry
 (``config.json``, ``summary.json``, ``learning.json``, ``contrast.npy`` and ``frames.npz``,
 the last re-saved with ``np.savez_compressed``: the same arrays, bit for bit). Every store
@@ -26,11 +27,12 @@ import numpy as np
 from .errors import AobenchError
 from .run_folder import check_folder, config_key, damage
 
-__all__ = ["ARCHIVED_PROFILES", "archive_run", "archive_runs", "archived", "default_archive_root", "restore"]
+__all__ = ["ARCHIVED_PROFILES", "archive_run", "archive_runs", "archived", "archived_automatically", "default_archive_root",
+           "restore"]
 
-#: the profiles whose runs the store archives as they finish (an hour a PO4AO run; a `ci`
-#: run takes minutes and CI recomputes it to regress the tables)
-ARCHIVED_PROFILES = ("paper",)
+#: the profiles whose runs the store archives as they finish, so that a fresh clone's tables
+#: and figures read them at once (CI's regression recomputes its `ci` runs all the same)
+ARCHIVED_PROFILES = ("ci", "quick", "paper")
 #: what an archived run keeps of its store folder (``contrast.npy`` when the run made one)
 ARCHIVE_FILES = ("config.json", "summary.json", "learning.json", "contrast.npy", "frames.npz")
 
@@ -39,6 +41,22 @@ def default_archive_root() -> Path | None:
     """``$AOBENCH_ARCHIVE`` or ``results/archive``; None when the variable is set empty (off)."""
     root = os.environ.get("AOBENCH_ARCHIVE", "results/archive")
     return Path(root) if root else None
+
+
+def archived_automatically(config: dict) -> bool:
+    """Whether the store archives the run of ``config`` as it finishes: a run of an
+    :data:`ARCHIVED_PROFILES` profile that a table can plan, i.e. the scenario as registered
+    (no ``--set`` override, no ``--scenario-file``) for its full length (no ``--frames``).
+    Any other complete run goes in with ``aobench archive``."""
+    if config.get("profile") not in ARCHIVED_PROFILES or config.get("overrides") or config.get("frames") is not None:
+        return False
+    from scenarios import load_scenario
+    from .config import to_dict
+    try:
+        registered = to_dict(load_scenario(config["scenario_name"], config["profile"]))
+    except (AobenchError, KeyError):
+        return False  # a scenario file's own name
+    return json.loads(json.dumps(registered, default=str)) == json.loads(json.dumps(config["scenario"], default=str))
 
 
 def _why_not_restored(path: Path) -> str | None:

@@ -421,9 +421,9 @@ class RunStore:
         return run
 
     def _archive(self, run: StoredRun) -> None:
-        """A run of an archived profile → the archive, if not there (a failure is a warning: the run is stored)."""
-        from .archive import ARCHIVED_PROFILES, archive_run
-        if self.archive is None or run.summary["profile"] not in ARCHIVED_PROFILES:
+        """A run a table can plan, of an archived profile → the archive, if not there (a failure is a warning: the run is stored)."""
+        from .archive import archive_run, archived_automatically
+        if self.archive is None or not archived_automatically(run.config):
             return
         try:
             archive_run(run, self.archive)
@@ -462,6 +462,7 @@ class RunStore:
 
     def _compute(self, spec: RunSpec, key: str, tmp: Path, progress: bool) -> None:
         from .calibration import calibrate
+        from .host import host_facts
         from .runner import run
         from .telemetry import TelemetryWriter
         from .threads import fixed_threads
@@ -486,7 +487,7 @@ class RunStore:
             if tele is not None:
                 tele.close()
         summary = {**r.summary, **timing, "key": key, "code_version": config["code_version"],
-                   "recorded_actuator": actuator}
+                   "recorded_actuator": actuator, "host": host_facts(spec.threads)}
         np.savez(tmp / "frames.npz", residual_rms_m=r.residual_rms_m, open_loop_rms_m=r.open_loop_rms_m,
                  reward=r.reward, latency_s=r.latency_s, command=r.commands.astype(np.float32),
                  recorded_actuator=np.array([actuator]))

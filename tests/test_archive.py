@@ -2,6 +2,7 @@
 
 from dataclasses import replace
 import json
+from pathlib import Path
 import shutil
 
 import numpy as np
@@ -59,7 +60,23 @@ def test_a_damaged_or_edited_archived_run_is_skipped_with_one_warning(tmp_path, 
     assert list(archived(root)) == [stored.key]
 
 
+def test_only_a_run_a_table_can_plan_is_archived_as_it_finishes(tmp_path):
+    planned = RunSpec("mag0", "lqg", "quick", seed=3, settings={"gain": 0.4})
+    assert suite.archive.archived_automatically(planned.config())
+    assert suite.archive.archived_automatically(replace(planned, profile="paper").config())
+    assert not suite.archive.archived_automatically(replace(planned, frames=100).config())
+    assert not suite.archive.archived_automatically(replace(planned, overrides=("plant.delay_frames=1",)).config())
+    # a scenario file named like a registered scenario, with other content
+    mine = tmp_path / "mag0.toml"
+    mine.write_text((Path(suite.archive.__file__).parents[1] / "scenarios" / "mag0.toml").read_text()
+                    .replace("magnitude = 0.0", "magnitude = 1.0"))
+    assert "magnitude = 1.0" in mine.read_text()
+    assert not suite.archive.archived_automatically(replace(planned, scenario_file=str(mine)).config())
+
+
 def test_a_run_of_an_archived_profile_is_archived_as_it_finishes_others_are_not(tmp_path, monkeypatch):
+    # SPEC is short (--frames), which the store does not archive by itself: here every run of the profile is
+    monkeypatch.setattr(suite.archive, "archived_automatically", lambda c: c["profile"] in suite.archive.ARCHIVED_PROFILES)
     root = tmp_path / "archive"
     store = RunStore(tmp_path / "store", archive=root)
     monkeypatch.setattr(suite.archive, "ARCHIVED_PROFILES", ("paper",))
@@ -74,7 +91,7 @@ def test_a_run_of_an_archived_profile_is_archived_as_it_finishes_others_are_not(
 
 
 def test_an_unwritable_archive_warns_and_the_run_is_still_stored(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(suite.archive, "ARCHIVED_PROFILES", ("ci",))
+    monkeypatch.setattr(suite.archive, "archived_automatically", lambda c: True)
     (tmp_path / "archive").write_text("a file")
     run = RunStore(tmp_path / "store", archive=tmp_path / "archive").get(SPEC, progress=False)
     assert run.path.is_dir()

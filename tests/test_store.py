@@ -1,12 +1,17 @@
 """The run store: computed once, recomputed on --force, atomic, indexed."""
 
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
+import torch
 
 import suite.runner
 from suite.errors import AobenchError
+from suite.host import widest_isa
 from suite.store import RunSpec, RunStore
 
 SPEC = RunSpec("mag0", "integrator", "ci", seed=0, settings={"gain": 0.4}, frames=60)
@@ -55,6 +60,22 @@ def test_a_run_folder_holds_every_part(tmp_path):
     # the Strehl in the summary is the Maréchal value of the stored per-frame residual
     rms = r.frames["residual_rms_m"][0, 100:]
     assert r.summary["strehl_h"] == pytest.approx(np.exp(-(2 * np.pi / 1.65e-6) ** 2 * np.mean(rms ** 2)), abs=1e-5)
+    # the host it computed on, which the key leaves out (docs/RESULTS.md: the spread across instruction sets)
+    host = r.summary["host"]
+    assert host["threads"] == SPEC.threads and host["torch"] == torch.__version__ and host["numpy"] == np.__version__
+    assert host["isa"] == widest_isa() and host["torch_isa"] == torch.backends.cpu.get_cpu_capability().lower()
+
+
+def test_the_widest_isa_is_read_from_the_cpu_flags_and_torch_can_be_held_below_it(monkeypatch):
+    import suite.host
+    for flags, isa in (({"sse4_2", "avx", "avx2", "avx512f"}, "avx512"), ({"sse4_2", "avx", "avx2"}, "avx2"),
+                       ({"sse4_2"}, "sse4.2")):
+        monkeypatch.setattr(suite.host, "_cpuinfo", lambda flags=flags: ("a CPU", flags))
+        assert widest_isa() == isa
+    if widest_isa() in ("avx512", "avx2"):
+        out = subprocess.run([sys.executable, "-c", "from suite.host import host_facts; print(host_facts(1)['torch_isa'])"],
+                             env={**os.environ, "ATEN_CPU_CAPABILITY": "default"}, capture_output=True, text=True)
+        assert out.stdout.strip() == "default"
 
 
 def test_a_failed_run_leaves_nothing(tmp_path, monkeypatch):
