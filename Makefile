@@ -8,7 +8,7 @@ SCENARIO ?= mag0
 FIGURES := fig2 fig3 fig4 fig5 fig6 fig7
 
 .PHONY: setup lock demo test test-slow bench bench-pets bench-oopao gpu-check convergence error-budget clean figures tables regress \
-	update-reference paper realtime fig8 $(FIGURES)
+	update-reference paper realtime fig8 results check $(FIGURES)
 
 # LOCK: pip constraints with every package's exact version (make lock LOCK=/dev/null re-resolves the ranges)
 LOCK ?= requirements.lock
@@ -85,6 +85,14 @@ realtime: setup
 
 fig8: setup
 	$(VENV)/bin/aobench report fig8 --profile $(PROFILE)
+
+# docs/RESULTS.md and the README's result regions from the committed tables (tests/test_results_page.py
+# fails when a committed page differs); `check`: the table rows made by older code than today's
+results: setup
+	$(VENV)/bin/aobench report results
+
+check: setup
+	$(VENV)/bin/aobench report check
 
 regress: setup
 	$(VENV)/bin/aobench report regress --profile ci

@@ -192,6 +192,19 @@ def cmd_report(a):
         a.out = str(check_folder(a.out or f"results/{kind}/{a.profile}", "--out", f"the {kind} are written there"))
     elif a.what == "update-reference":
         check_folder(a.reference or f"results/reference/{a.profile}", "--reference", "the references are written there")
+    if a.what == "check":  # reads the committed tables only: no store
+        if a.out:
+            raise AobenchError("report check reads results/tables/ and writes nothing: --out does not apply")
+        from suite.report.check import format_stale, stale_rows
+        print(format_stale(stale_rows()))
+        return 0
+    if a.what == "results":  # the committed tables and archive → docs/RESULTS.md and the README's regions
+        if a.out:
+            raise AobenchError("report results writes docs/RESULTS.md and README.md's regions: --out does not apply")
+        from suite.report.results import write_results
+        for path, changed in write_results().items():
+            print(f"{'wrote' if changed else 'unchanged'} {path}")
+        return 0
     store = RunStore(a.store)
     if a.what == "tables":
         command = (f"aobench report tables --profile {a.profile} --stored-only" if a.stored_only

@@ -18,7 +18,7 @@ def test_a_failed_run_leaves_the_others_table_and_figure_then_is_the_error(monke
                "latency_ms_p99": 0.07, "stable": True, "learning_frames": 0}
     run = types.SimpleNamespace(summary=summary, frames={"residual_rms_m": np.full((1, 1000), 111e-9)})
     asked = []
-    store = types.SimpleNamespace(root=tmp_path, get=lambda sp: asked.append(sp.controller) or run)
+    store = types.SimpleNamespace(root=tmp_path, get=lambda sp: asked.append(sp.controller) or run, has=lambda sp: False)
     with pytest.raises(AobenchError, match=r"demo: 1 run\(s\) failed, left out of the table: mag0/ci/pets/seed 0: "
                                            r"controllers\.pets\.cpu_kernel: the PETS CPU kernel needs a C\+\+ compiler"):
         demo_module.demo("mag0", "ci", str(tmp_path), store=store)

@@ -4,7 +4,9 @@
 run store, ``regress`` compares tables with ``results/reference/<profile>/``;
 ``regress-runs`` only computes the regression's runs (CI starts PETS's beside the tests);
 ``realtime`` (the real-time table) and ``fig8`` (Strehl against compute speed-up) are
-``suite/report/realtime.py``.
+``suite/report/realtime.py``; ``check`` lists the table rows made by older code
+(``suite/report/check.py``); ``results`` writes ``docs/RESULTS.md`` and the README's result
+regions from the committed tables (``suite/report/results.py``).
 """
 
 from pathlib import Path
@@ -18,7 +20,8 @@ from .tables import TABLES, build_tables, read_table, write_tables
 
 __all__ = ["make_figures", "make_tables", "regress", "regress_runs", "update_reference", "read_tables", "PRODUCTS"]
 
-PRODUCTS = ("tables", "figures", *FIGURES, "fig8", "realtime", "profiles", "regress", "regress-runs", "update-reference")
+PRODUCTS = ("tables", "figures", *FIGURES, "fig8", "realtime", "profiles", "results", "check", "regress", "regress-runs",
+            "update-reference")
 
 
 def make_figures(figures, profile: str, out_dir=None, store=None, jobs=None, progress=True,

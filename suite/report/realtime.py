@@ -25,7 +25,7 @@ import numpy as np
 from ..store import RunSpec, RunStore, realtime_frames, realtime_label
 from ..sweep import sweep
 from .plan import CONTROLLERS, seeds_for
-from .tables import csv_text, first_loop, markdown_table
+from .tables import code_versions, csv_text, first_loop, markdown_table
 
 __all__ = ["SCENARIOS", "SPEEDUPS", "BUDGET_FRAMES", "BUDGET_TOLERANCE", "realtime_specs", "fig8_specs",
            "make_realtime_table", "draw_fig8", "not_run_lines"]
@@ -155,7 +155,8 @@ def make_realtime_table(profile: str, out_dir=None, store=None, jobs=None, progr
                 or None if measured else None,
                 "stable_realtime": all(bool(first_loop(r.summary["stable"])) for r in measured) if measured else None,
                 "latency_budget_ms": budget if grid else None,
-                "strehl_by_latency_ms": " ".join(f"{lat:g}:{s:.4f}" for lat, s in grid) or None})
+                "strehl_by_latency_ms": " ".join(f"{lat:g}:{s:.4f}" for lat, s in grid) or None,
+                "code_version": code_versions([*ideal, *measured, *pick("budget")])})
     out = Path(out_dir or f"results/tables/{profile}")
     out.mkdir(parents=True, exist_ok=True)
     (out / "realtime.csv").write_text(csv_text(rows))

@@ -2,9 +2,15 @@
 
 strehl.csv    scenario, controller, seeds, H-band Strehl mean and 95 % BCa bootstrap interval
               over seeds (none for one seed; ``interval`` says "rough" below 5 seeds), fraction
-              of stable runs, mean evaluation reward −‖C·w‖² per frame (µm²)
+              of stable runs, mean evaluation reward −‖C·w‖² per frame (µm²), the code version
+              and the keys of the runs behind the row
+
+Every row of every table names the ``code_version`` of its runs (two, space-separated, if it
+mixes runs of two codes): ``aobench report check`` lists the rows whose code has changed since.
 paired.csv    each claim's pair (a controller against its baseline): the Strehl difference
               paired over the seeds both have, its interval and verdict (suite/report/statistics.py)
+differences.csv  every row against the integrator and against the best classical controller
+              of its scenario (:data:`CLASSICAL`, by mean Strehl; itself left out), paired as above
 learning.csv  learners: frames to pass the tuned integrator's mean episode reward, frames
               to converge (first episode after which every episode's reward stays within
               10 % of the last episode's, confirmed by at least one later episode),
@@ -25,10 +31,12 @@ import numpy as np
 from ..contrast import CONTRAST_BANDS
 from .statistics import mean_interval, paired_difference, verdict
 
-__all__ = ["build_tables", "write_tables", "read_table", "csv_text", "markdown_table", "check_claims",
+__all__ = ["CLASSICAL", "best_classical", "code_versions", "build_tables", "write_tables", "read_table", "csv_text", "markdown_table", "check_claims",
            "integrator_episode_reward", "frames_to_pass", "frames_to_converge", "CLAIM_PAIRS"]
 
-TABLES = ("strehl", "paired", "learning", "latency", "contrast")
+TABLES = ("strehl", "paired", "differences", "learning", "latency", "contrast")
+#: the controllers a learned or predictive one is measured against: the best of them per scenario
+CLASSICAL = ("integrator", "lqg", "eof")
 
 #: (scenario, controller, baseline scenario, baseline) of every "X beats Y" claim
 CLAIM_PAIRS = (*((s, "pets", s, "integrator") for s in ("mag0", "mag9", "mag10")),
@@ -36,26 +44,51 @@ CLAIM_PAIRS = (*((s, "pets", s, "integrator") for s in ("mag0", "mag9", "mag10")
                *((s, c, s, "integrator") for c in ("lqg", "eof", "po4ao") for s in ("mag0", "mag10", "mag0-mr28")))
 
 
+def code_versions(runs) -> str:
+    """The ``code_version`` of the runs behind a row, space-separated if they differ."""
+    return " ".join(sorted({r.config["code_version"] for r in runs}))
+
+
 def _interval_label(stat: dict) -> str:
     return "none (one seed)" if stat["lo"] is None else ("rough (n < 5)" if stat["few_seeds"] else stat["method"])
 
 
+def _pair_row(runs: dict, scen: str, ctrl: str, base_scen: str, base: str) -> dict | None:
+    """``ctrl`` at ``scen`` against ``base`` at ``base_scen``: the Strehl difference paired over
+    the seeds both have; None where they share none."""
+    a = {r.summary["seed"]: first_loop(r.summary["strehl_h"]) for r in runs.get((scen, ctrl), [])}
+    b = {r.summary["seed"]: first_loop(r.summary["strehl_h"]) for r in runs.get((base_scen, base), [])}
+    seeds = sorted(set(a) & set(b))
+    if not seeds:
+        return None
+    d = paired_difference([a[k] for k in seeds], [b[k] for k in seeds])
+    return {"scenario": scen, "controller": ctrl, "baseline": f"{base}@{base_scen}", "seeds": d["n"],
+            "delta_strehl": round(d["mean"], 4),
+            "delta_lo": None if d["lo"] is None else round(d["lo"], 4),
+            "delta_hi": None if d["hi"] is None else round(d["hi"], 4),
+            "interval": _interval_label(d), "verdict": verdict(d)}
+
+
 def _paired(runs: dict) -> list[dict]:
     """The :data:`CLAIM_PAIRS` rows of the paired table (pairs with runs on both sides)."""
-    rows = []
-    for scen, ctrl, base_scen, base in CLAIM_PAIRS:
-        a = {r.summary["seed"]: first_loop(r.summary["strehl_h"]) for r in runs.get((scen, ctrl), [])}
-        b = {r.summary["seed"]: first_loop(r.summary["strehl_h"]) for r in runs.get((base_scen, base), [])}
-        seeds = sorted(set(a) & set(b))
-        if not seeds:
-            continue
-        d = paired_difference([a[k] for k in seeds], [b[k] for k in seeds])
-        rows.append({"scenario": scen, "controller": ctrl, "baseline": f"{base}@{base_scen}", "seeds": d["n"],
-                     "delta_strehl": round(d["mean"], 4),
-                     "delta_lo": None if d["lo"] is None else round(d["lo"], 4),
-                     "delta_hi": None if d["hi"] is None else round(d["hi"], 4),
-                     "interval": _interval_label(d), "verdict": verdict(d)})
-    return rows
+    return [row for pair in CLAIM_PAIRS if (row := _pair_row(runs, *pair)) is not None]
+
+
+def best_classical(strehl_rows: list[dict], scenario: str, but: str | None = None) -> str | None:
+    """The :data:`CLASSICAL` controller with the highest mean Strehl at ``scenario`` (``but`` left out)."""
+    rows = [r for r in strehl_rows if r["scenario"] == scenario and r["controller"] in CLASSICAL
+            and r["controller"] != but]
+    return max(rows, key=lambda r: r["strehl_mean"])["controller"] if rows else None
+
+
+def _differences(runs: dict, strehl_rows: list[dict]) -> list[dict]:
+    """Every (scenario, row) against the integrator and against the best other classical controller."""
+    out = []
+    for scen, ctrl in sorted(runs):
+        for kind, base in (("integrator", "integrator"), ("best classical", best_classical(strehl_rows, scen, ctrl))):
+            if base is not None and base != ctrl and (row := _pair_row(runs, scen, ctrl, scen, base)) is not None:
+                out.append({**row, "baseline": base, "against": kind})
+    return out
 
 
 def first_loop(v):
@@ -124,14 +157,14 @@ def build_tables(runs: dict) -> dict[str, list[dict]]:
                        "strehl_lo": None if st["lo"] is None else round(st["lo"], 4),
                        "strehl_hi": None if st["hi"] is None else round(st["hi"], 4), "interval": _interval_label(st),
                        "stable_fraction": round(float(np.mean([bool(first_loop(r.summary["stable"])) for r in rs])), 3),
-                       "reward_per_frame_um2": round(float(np.mean([_evaluation_reward(r) for r in rs])) * 1e12, 3)})
+                       "reward_per_frame_um2": round(float(np.mean([_evaluation_reward(r) for r in rs])) * 1e12, 3),
+                       "code_version": code_versions(rs), "keys": " ".join(r.key for r in rs)})
         for r in rs:
-            latency.setdefault((ctrl, r.summary["device"]), []).append(
-                (r.summary["latency_ms_p50"], r.summary["latency_ms_p99"]))
+            latency.setdefault((ctrl, r.summary["device"]), []).append(r)
         if "contrast_2_5" in rs[0].summary:
             contrast.append({"scenario": scen, "controller": ctrl, "seeds": len(rs), **{
                 f"contrast_{b}": float(f"{np.mean([first_loop(r.summary[f'contrast_{b}']) for r in rs]):.4g}")
-                for b in CONTRAST_BANDS}})
+                for b in CONTRAST_BANDS}, "code_version": code_versions(rs)})
         curve_runs = [r for r in rs if r.summary.get("learning_curve")]
         target = integrator_episode_reward(runs.get((scen, "integrator"), []))
         if curve_runs:
@@ -147,10 +180,14 @@ def build_tables(runs: dict) -> dict[str, list[dict]]:
                 "passed_fraction": round(float(np.mean([p is not None for p in passes])), 3),
                 "frames_to_converge": _median_or_none(conv),
                 "final_episode_strehl": round(float(np.mean([first_loop(r.summary["learning_curve"][-1]["strehl_h"])
-                                                             for r in curve_runs])), 4)})
-    lat = [{"controller": c, "device": d, "runs": len(v), "latency_ms_p50": round(float(np.median([x[0] for x in v])), 4),
-            "latency_ms_p99": round(float(np.median([x[1] for x in v])), 4)} for (c, d), v in sorted(latency.items())]
-    return {"strehl": strehl, "paired": _paired(runs), "learning": learning, "latency": lat, "contrast": contrast}
+                                                             for r in curve_runs])), 4),
+                "code_version": code_versions(curve_runs)})
+    lat = [{"controller": c, "device": d, "runs": len(v),
+            "latency_ms_p50": round(float(np.median([r.summary["latency_ms_p50"] for r in v])), 4),
+            "latency_ms_p99": round(float(np.median([r.summary["latency_ms_p99"] for r in v])), 4),
+            "code_version": code_versions(v)} for (c, d), v in sorted(latency.items())]
+    return {"strehl": strehl, "paired": _paired(runs), "differences": _differences(runs, strehl), "learning": learning,
+            "latency": lat, "contrast": contrast}
 
 
 def _median_or_none(values):

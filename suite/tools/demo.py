@@ -1,5 +1,6 @@
 """The main job: every registered controller on one scenario, a Strehl table and a figure."""
 
+from dataclasses import replace
 import json
 from pathlib import Path
 
@@ -15,20 +16,49 @@ from ..metrics import strehl_per_frame  # noqa: E402
 from ..errors import AobenchError  # noqa: E402
 from ..runner import resolve_device  # noqa: E402
 from ..store import RunSpec, RunStore  # noqa: E402
+from ..report.results import format_demo_table as format_table  # noqa: E402
 from ..sweep import sweep  # noqa: E402
 
 __all__ = ["demo", "format_table"]
 
-COLUMNS = ("controller", "strehl_h", "residual_rms_nm", "latency_ms_p50", "latency_ms_p99", "stable")
+def _seed_strehls(store, spec: RunSpec, run) -> list[float]:
+    """The Strehl of ``spec``'s run and of the same run at the table's other seeds that the
+    store already holds (none is computed for the figure)."""
+    from ..report.plan import seeds_for
+    out = [float(run.summary["strehl_h"])]
+    for seed in seeds_for(spec.controller, spec.profile):
+        other = replace(spec, seed=seed)
+        if seed != spec.seed and store.has(other):
+            out.append(float(store.get(other).summary["strehl_h"]))
+    return out
 
 
-def format_table(rows: list[dict]) -> str:
-    head = f"{'controller':14s} {'Strehl H':>9s} {'rms nm':>8s} {'p50 ms':>8s} {'p99 ms':>8s}  stable"
-    lines = [head, "-" * len(head)]
-    for r in rows:
-        lines.append(f"{r['controller']:14s} {r['strehl_h']:9.4f} {r['residual_rms_nm']:8.1f} "
-                     f"{r['latency_ms_p50']:8.3f} {r['latency_ms_p99']:8.3f}  {r['stable']}")
-    return "\n".join(lines)
+def _strehl_bars(ax, strehls: dict[str, list[float]], title: str) -> None:
+    """Horizontal bars, best on top: the mean Strehl over the stored seeds with its 95 %
+    bootstrap interval (2 seeds or more), on an axis that spans the values (not 0 to 1), the
+    integrator drawn as the baseline, each bar labelled with its difference from it."""
+    from ..report.statistics import mean_interval
+    stats = {n: mean_interval(v) for n, v in strehls.items()}
+    names = sorted(stats, key=lambda n: stats[n]["mean"])
+    means = np.array([stats[n]["mean"] for n in names])
+    lo = np.array([stats[n]["lo"] if stats[n]["lo"] is not None else stats[n]["mean"] for n in names])
+    hi = np.array([stats[n]["hi"] if stats[n]["hi"] is not None else stats[n]["mean"] for n in names])
+    base = stats.get("integrator", {}).get("mean")
+    colours = ["tab:grey" if n == "integrator" else "tab:blue" for n in names]
+    y = np.arange(len(names))
+    ax.barh(y, means, xerr=[means - lo, hi - means], color=colours, capsize=3, height=0.6)
+    ax.set_yticks(y, [f"{n} ({len(strehls[n])} seed{'s' * (len(strehls[n]) > 1)})" for n in names], fontsize=8)
+    span = max(hi.max() - lo.min(), 1e-3)
+    ax.set_xlim(lo.min() - 0.15 * span, hi.max() + 0.45 * span)
+    if base is not None:
+        ax.axvline(base, color="black", ls="--", lw=1)
+        ax.text(base, len(names) - 0.45, " integrator (baseline)", fontsize=8, va="bottom")
+        for yi, n, m, h in zip(y, names, means, hi):
+            if n != "integrator":
+                ax.text(h + 0.02 * span, yi, f"{m - base:+.4f}", va="center", fontsize=8)
+    ax.set_ylim(-0.6, len(names) + 0.2)
+    ax.set_xlabel("H-band Strehl (Maréchal), mean and 95 % interval over seeds")
+    ax.set_title(title, fontsize=10)
 
 
 def demo(scenario: str, profile: str, out: str, seed: int = 0, device: str = "cpu", store=None) -> list[dict]:
@@ -54,12 +84,9 @@ def demo(scenario: str, profile: str, out: str, seed: int = 0, device: str = "cp
     (out_dir / "summary.json").write_text(json.dumps(rows, indent=1))
     (out_dir / "table.txt").write_text(table + "\n")
 
-    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": [1, 2]})
-    names = list(results)
-    ax0.bar(names, [results[n].summary["strehl_h"] for n in names], color="tab:blue")
-    ax0.set_ylabel("H-band Strehl (Maréchal)")
-    ax0.set_ylim(0, 1)
-    ax0.set_title(f"{s.name}, {profile} profile")
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [1, 1.4]})
+    _strehl_bars(ax0, {n: _seed_strehls(store, sp, results[n]) for n, sp in zip(results, (
+        sp for sp in specs if sp.controller in results))}, f"{s.name}, {profile} profile")
     for n, r in results.items():
         start = r.summary["learning_frames"]
         rms = r.frames["residual_rms_m"]
@@ -67,8 +94,8 @@ def demo(scenario: str, profile: str, out: str, seed: int = 0, device: str = "cp
         ax1.plot(t, strehl_per_frame(rms[0, start:], s.plant.science_wavelength_m), lw=0.8, label=n)
     ax1.axvline(s.protocol.transient_frames / s.plant.frame_rate_hz, color="grey", ls=":", lw=1)
     ax1.set_xlabel("time since the loop closed (s); evaluation starts at the dotted line")
-    ax1.set_ylabel("per-frame H-band Strehl")
-    ax1.legend()
+    ax1.set_ylabel(f"per-frame H-band Strehl (seed {seed})")
+    ax1.legend(fontsize=8, ncol=2)
     fig.tight_layout()
     fig.savefig(out_dir / "strehl.png", dpi=120)
     plt.close(fig)

@@ -1,0 +1,54 @@
+"""The result numbers a reader sees have one writer: ``aobench report results`` writes
+docs/RESULTS.md and the README's regions from the committed tables and archive, and the
+committed pages are exactly what it writes (suite/report/results.py)."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from suite.errors import AobenchError
+from suite.report import results
+from suite.report.tables import read_table
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_the_committed_results_page_and_readme_are_what_the_command_writes(monkeypatch):
+    monkeypatch.chdir(ROOT)
+    changed = results.write_results(write=False)
+    assert not any(changed.values()), (
+        f"{', '.join(str(p) for p, c in changed.items() if c)} differ from what `aobench report results` writes: "
+        "run it (make results) and commit the pages")
+
+
+def test_every_strehl_row_of_every_profile_is_on_the_page_with_its_interval():
+    page = results.results_page(ROOT / "results/tables")
+    for profile in results.PROFILES:
+        path = ROOT / "results/tables" / profile / "strehl.csv"
+        if not path.is_file():
+            continue
+        assert f"## `{profile}` profile" in page
+        for r in read_table(path):
+            cell = f"{r['strehl_mean']:.4f}" + ("" if r["strehl_lo"] is None else f" [{r['strehl_lo']:.4f}, "
+                                                                                   f"{r['strehl_hi']:.4f}]")
+            assert f"| {r['scenario']} | {r['controller']} | {r['seeds']} | {cell} |" in page
+
+
+def test_an_edited_table_number_changes_the_page_and_a_stale_row_is_marked(tmp_path):
+    tables = tmp_path / "tables"
+    shutil.copytree(ROOT / "results/tables/paper", tables / "paper")
+    before = results.results_page(tables)
+    assert "stale" not in before.split("## `paper` profile")[1].split("###")[0].replace("report check", "")
+    strehl = tables / "paper" / "strehl.csv"
+    text = strehl.read_text()
+    row = next(ln for ln in text.splitlines() if ln.startswith("mag0,lqg,"))
+    strehl.write_text(text.replace(row, row.replace(row.split(",")[-2], "000000000000")))  # another code version
+    after = results.results_page(tables)
+    assert after != before and "**1 of 25 rows are stale**" in after
+    assert "| mag0 | lqg | 5 |" in after and after.split("| mag0 | lqg | 5 |")[1].split("\n")[0].endswith("| stale |")
+
+
+def test_a_readme_without_its_regions_is_one_clear_error():
+    with pytest.raises(AobenchError, match=r"README.md has no region demo, results"):
+        results.render_readme("# no regions here\n", {"demo": "", "results": ""})
