@@ -185,6 +185,8 @@ def cmd_report(a):
     from_runs = a.what in ("tables", "figures", "realtime", "fig8", *report.FIGURES)  # drawn or tabled from runs
     if a.stored_only and not from_runs:
         raise AobenchError(f"--stored-only applies to tables, figures, realtime and fig8, not to {a.what}")
+    if a.keep_stale and not (a.what == "tables" and a.stored_only):
+        raise AobenchError("--keep-stale applies to tables with --stored-only only")
     if (a.controllers or a.skip) and a.what != "regress-runs":
         raise AobenchError(f"--controllers and --skip apply to regress-runs only, not to {a.what}")
     if from_runs:  # the output folder checked before hours of runs, not after
@@ -207,9 +209,10 @@ def cmd_report(a):
         return 0
     store = RunStore(a.store)
     if a.what == "tables":
-        command = (f"aobench report tables --profile {a.profile} --stored-only" if a.stored_only
-                   else f"make tables PROFILE={a.profile}")
-        t = report.make_tables(a.profile, a.out, store, a.jobs, command=command, stored_only=a.stored_only)
+        command = (f"aobench report tables --profile {a.profile} --stored-only"
+                   + " --keep-stale" * a.keep_stale if a.stored_only else f"make tables PROFILE={a.profile}")
+        t = report.make_tables(a.profile, a.out, store, a.jobs, command=command, stored_only=a.stored_only,
+                               keep_stale=a.keep_stale)
         from suite.report.tables import markdown_table
         print(markdown_table(t["strehl"]) + "\n\n" + markdown_table(t["claims"]))
         if t["not_run"]:
@@ -404,6 +407,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="regress-runs: leave these controllers' runs out")
     sp.add_argument("--stored-only", action="store_true",
                     help="tables, figures: from the stored runs only, nothing runs; the rest listed as not run yet")
+    sp.add_argument("--keep-stale", action="store_true",
+                    help="tables --stored-only: a row whose runs are not stored keeps the written table's row, "
+                         "made by the older code it names (report check lists it)")
     sp.set_defaults(func=cmd_report)
 
     sp = sub.add_parser("compare", help="controllers (or stored runs) side by side, with paired differences")

@@ -74,3 +74,30 @@ def test_the_cpu_kernel_for_settings_it_does_not_cover_is_a_clear_error():
                          ({"member_average": False, "compile": True}, "needs member_average = true; replaces")):
         with pytest.raises(ConfigError, match=re.escape(f"controllers.pets.cpu_kernel: the CPU kernel {why}")):
             reset_pets({"cpu_kernel": True, **changes})
+
+
+@pytest.mark.skipif(KERNEL_UNAVAILABLE is not None, reason=str(KERNEL_UNAVAILABLE))
+def test_the_cpu_kernels_rewards_are_the_same_bits_at_every_vector_width(monkeypatch):
+    """Each lane is one candidate and every sum runs in the same order in every lane (no sum
+    across lanes), so the kernel built for 4, 8 or 16 floats a vector (SSE, AVX2, AVX-512
+    hosts) gives bit-identical rewards: the PETS planner's scores do not depend on the host's
+    vector width (docs/RESULTS.md: what does)."""
+    side = 7
+    index = np.array([i for i in range(side * side) if i not in (0, side - 1, side * (side - 1), side * side - 1)])
+    grid = ActuatorGrid(index, side)
+    torch.manual_seed(0)
+    model = ensemble(members=3, hidden=8, linear_skip=True, predict_change=True)
+    state, prev = torch.randn(2, 8, side, side), torch.randn(2, len(index)) * 0.1
+    cfg = planner_settings(particles=150, members=3, elites=15, iterations=3, horizon=2, cpu_kernel=True)
+    actions = torch.randn(2, 50, 2, len(index))
+    native, rewards = cpu_kernel.library, {}
+    for lanes in (4, 8, 16):
+        reward_fns = []
+        monkeypatch.setattr(cpu_kernel, "library", lambda *shape, lanes=lanes: native(*shape, lanes=lanes))
+        monkeypatch.setattr(planner, "_plan_actions", lambda reward_fn, *_: reward_fns.append(reward_fn))
+        with torch.inference_mode():
+            plan(model, grid, torch.eye(len(index)), state, prev, Scales(1.0, 2.0, 0.5), cfg,
+                 torch.Generator().manual_seed(3))
+            rewards[lanes] = reward_fns[0](actions)
+    assert torch.equal(rewards[4], rewards[8]) and torch.equal(rewards[8], rewards[16]), \
+        {k: float((v - rewards[16]).abs().max()) for k, v in rewards.items()}

@@ -52,3 +52,21 @@ def test_an_edited_table_number_changes_the_page_and_a_stale_row_is_marked(tmp_p
 def test_a_readme_without_its_regions_is_one_clear_error():
     with pytest.raises(AobenchError, match=r"README.md has no region demo, results"):
         results.render_readme("# no regions here\n", {"demo": "", "results": ""})
+
+
+def test_a_row_whose_runs_are_not_stored_keeps_the_written_row_under_its_old_code(tmp_path):
+    from suite.report.tables import csv_text, keep_stale_rows
+    old = [{"scenario": "mag0", "controller": "pets", "seeds": 3, "strehl_mean": 0.8486},  # predates code_version
+           {"scenario": "mag0", "controller": "lqg", "seeds": 3, "strehl_mean": 0.8463}]
+    (tmp_path / "strehl.csv").write_text(csv_text(old))
+    new = {"strehl": [{"scenario": "mag0", "controller": "lqg", "seeds": 3, "strehl_mean": 0.8461,
+                       "code_version": "fe50a33188e5"}],
+           "not_run": [{"scenario": "mag0", "controller": "pets", "seeds": "0-2", "runs": 3, "reason": "not run yet"}]}
+    merged = keep_stale_rows(new, tmp_path)
+    assert [(r["controller"], r["strehl_mean"], r.get("code_version")) for r in merged["strehl"]] == [
+        ("lqg", 0.8461, "fe50a33188e5"), ("pets", 0.8486, None)]
+    assert merged["not_run"] == []
+    text = csv_text(merged["strehl"])  # the kept row has the new columns, empty
+    assert text.splitlines()[0] == "scenario,controller,seeds,strehl_mean,code_version" and text.endswith(",pets,3,0.8486,\n")
+    from suite.report.check import UNRECORDED, row_status
+    assert row_status(merged["strehl"][1]) == UNRECORDED and row_status(merged["strehl"][0]) is None  # lqg: today's code

@@ -3,7 +3,8 @@
 // images r̂ and the reward −Σ_h ‖mask·r̂_{t+h}‖², averaged over the members.
 //
 // Layout: an image plane is (H + 2) × (W + 2) pixels with a zero border (the convolutions'
-// zero padding), each pixel the NB candidates' values (64 bytes). The arithmetic runs on
+// zero padding), each pixel the NB candidates' values (64 bytes), one candidate a lane: no sum
+// runs across lanes, so the rewards are the same bits at every width. The arithmetic runs on
 // vectors of the machine's width (LANES: 16 floats with AVX-512, 8 with AVX, else 4), a pixel
 // being SUB = NB / LANES of them, so every multiply-add of a 3 × 3 convolution is one native
 // FMA with a broadcast weight (a 64-byte generic vector on an AVX2 machine is lowered through
@@ -17,6 +18,9 @@
 #include <cstddef>
 #include <cstdlib>
 #include <cstring>
+#if defined(__x86_64__) || defined(__i386__)
+#include <immintrin.h>
+#endif
 
 #ifndef HIDDEN
 #define HIDDEN 8
@@ -46,6 +50,24 @@ static_assert(LANES == 4 || LANES == 8 || LANES == 16, "LANES is 4, 8 or 16");
 constexpr int XB_FIRST = LANES == 16 ? 2 : 1, XB_HIDDEN = LANES == 16 ? 3 : 1, XB_MEAN = LANES == 16 ? 8 : 4;
 constexpr int SUB = NB / LANES;  // vectors per pixel
 typedef float vec __attribute__((vector_size(LANES * sizeof(float))));
+
+// w · b + c in every lane with one rounding (w a weight, broadcast: AVX-512 reads it from memory
+// into the instruction), so each lane computes the same bits at every vector width. The kernel
+// is built with -ffp-contract=off: the compiler then fuses no other multiply-add, because which
+// ones it fuses differs between widths (1 ulp of the reward, measured: docs/notes/2026-12-24-pets-kernel-width-independent.md).
+inline vec fmadd(const float *w, vec b, vec c) {
+#if LANES == 16 && defined(__AVX512F__)
+    return (vec)_mm512_fmadd_ps(_mm512_set1_ps(*w), (__m512)b, (__m512)c);
+#elif LANES == 8 && defined(__FMA__)
+    return (vec)_mm256_fmadd_ps(_mm256_set1_ps(*w), (__m256)b, (__m256)c);
+#elif LANES == 4 && defined(__FMA__)
+    return (vec)_mm_fmadd_ps(_mm_set1_ps(*w), (__m128)b, (__m128)c);
+#else  // a width the machine lacks (the tests build every width) or no FMA: fused lane by lane
+    vec out;
+    for (int i = 0; i < LANES; i++) out[i] = __builtin_fmaf(*w, b[i], c[i]);
+    return out;
+#endif
+}
 
 struct Planes {  // one candidate block's images, each (H + 2) × (W + 2) pixels of SUB vectors
     int h, w;
@@ -78,7 +100,7 @@ inline void conv_tile(const vec *const *in, int ci_n, const float *w, const floa
             for (int dx = 0; dx < 3; dx++) {
                 const float *wk = w + ((ci * 3 + dy) * 3 + dx) * CO;
                 for (int co = 0; co < CO; co++)
-                    for (int j = 0; j < XB; j++) acc[co][j] += wk[co] * v[j + dx];
+                    for (int j = 0; j < XB; j++) acc[co][j] = fmadd(wk + co, v[j + dx], acc[co][j]);
             }
         }
     for (int co = 0; co < CO; co++)

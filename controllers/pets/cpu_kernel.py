@@ -5,7 +5,8 @@ lanes idle. The kernel lays 16 candidate action sequences along each pixel inste
 vector with AVX-512, two with AVX2, four with SSE: ``LANES`` in the source), and runs every member and horizon step of a block of them in one pass, through to the reward
 (docs/PERFORMANCE.md). It is built once per network shape (hidden maps, linear skip,
 predicted change) and machine with the C++ compiler (``$CXX``, ``g++`` or ``c++``;
-``-O3 -march=native``) into ``cache_dir()/kernels``, loaded with ctypes (which releases
+``-O3 -march=native -ffp-contract=off``: the one fused multiply-add is explicit, so every
+vector width gives the same bits) into ``cache_dir()/kernels``, loaded with ctypes (which releases
 the GIL), and called on ``torch.get_num_threads()`` ranges of blocks at once. The rewards
 equal the torch path's up to float rounding (the sums run in another order; the tests
 check both the rewards and the plans).
@@ -56,7 +57,7 @@ def _machine() -> str:
 def _flags(hidden: int, skip: bool, change: bool, lanes: int | None = None) -> list[str]:
     """The compiler's flags; ``lanes`` (4, 8 or 16 floats a vector) forces a vector width,
     else the machine's widest (the tests build every width on one machine)."""
-    return ["-O3", "-march=native", "-std=c++17", "-shared", "-fPIC",
+    return ["-O3", "-march=native", "-ffp-contract=off", "-std=c++17", "-shared", "-fPIC",
             f"-DHIDDEN={hidden}", f"-DSKIP={int(skip)}", f"-DCHANGE={int(change)}",
             *([f"-DLANES={lanes}"] if lanes else [])]
 

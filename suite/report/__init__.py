@@ -36,15 +36,20 @@ def make_figures(figures, profile: str, out_dir=None, store=None, jobs=None, pro
 
 
 def make_tables(profile: str, out_dir=None, store=None, jobs=None, progress=True, command="make tables",
-                specs=None, stored_only=False, stand_ins=True) -> dict:
+                specs=None, stored_only=False, stand_ins=True, keep_stale=False) -> dict:
     """Run what the tables need (``specs``, default :func:`table_specs`; with ``stored_only``
     nothing runs), write ``<out_dir>/*.csv`` and ``summary.md``; the tables, with
     ``not_run``: the runs left out and why, and ``stand_in`` (only when there is one): runs
-    read at another thread count (:func:`suite.report.plan.available`)."""
+    read at another thread count (:func:`suite.report.plan.available`). ``keep_stale`` (with
+    ``stored_only``): a row whose runs are not stored keeps the row already in ``out_dir``,
+    made by the code it names (:func:`suite.report.tables.keep_stale_rows`)."""
     store = store or RunStore()
     keep, left = available(specs if specs is not None else table_specs(profile), store, stored_only,
                            stand_ins=stand_ins)
     tables = {**build_tables(ensure(keep, store, jobs, progress)), "not_run": not_run_rows(left)}
+    if keep_stale:
+        from .tables import keep_stale_rows
+        tables = keep_stale_rows(tables, out_dir or f"results/tables/{profile}")
     if stood_in := stand_in_rows(keep):
         tables["stand_in"] = stood_in
     from .tables import check_claims

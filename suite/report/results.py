@@ -90,7 +90,7 @@ def _profile_section(folder: Path, profile: str) -> list[str]:
             "− best classical": _difference(diffs, *key, "best classical"),
             "step p50 / p99, ms": "—" if lat is None else f"{lat['latency_ms_p50']:.3g} / {lat['latency_ms_p99']:.3g}",
             "Strehl at real speed": "—" if rt is None or rt["strehl_realtime"] is None else f"{rt['strehl_realtime']:.4f}",
-            "code": "stale" if key in stale else r["code_version"]})
+            "code": "stale" if key in stale else r.get("code_version")})
     intervals = sorted({str(r["interval"]) for r in strehl})
     out += [markdown_table(rows), "",
             f"Intervals: 95 % bootstrap over seeds ({', '.join(intervals)}); a difference is paired over the seeds "

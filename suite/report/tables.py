@@ -31,7 +31,7 @@ import numpy as np
 from ..contrast import CONTRAST_BANDS
 from .statistics import mean_interval, paired_difference, verdict
 
-__all__ = ["CLASSICAL", "best_classical", "code_versions", "build_tables", "write_tables", "read_table", "csv_text", "markdown_table", "check_claims",
+__all__ = ["CLASSICAL", "ROW_KEYS", "best_classical", "code_versions", "keep_stale_rows", "build_tables", "write_tables", "read_table", "csv_text", "markdown_table", "check_claims",
            "integrator_episode_reward", "frames_to_pass", "frames_to_converge", "CLAIM_PAIRS"]
 
 TABLES = ("strehl", "paired", "differences", "learning", "latency", "contrast")
@@ -197,11 +197,36 @@ def _median_or_none(values):
     return int(np.median(values))
 
 
+#: the columns that name a row of each table (what :func:`keep_stale_rows` matches on)
+ROW_KEYS = {"strehl": ("scenario", "controller"), "learning": ("scenario", "controller"),
+            "contrast": ("scenario", "controller"), "paired": ("scenario", "controller", "baseline"),
+            "differences": ("scenario", "controller", "against"), "latency": ("controller", "device")}
+
+
+def keep_stale_rows(tables: dict, folder) -> dict:
+    """``tables`` with, from the tables in ``folder``, every row whose runs are not there
+    (scenario and controller, see :data:`ROW_KEYS`): a row made by older code stays, under
+    the ``code_version`` it names (``aobench report check`` lists it), until its runs are
+    recomputed; the not-run rows it stands for leave ``not_run``."""
+    folder, out = Path(folder), dict(tables)
+    for name, cols in ROW_KEYS.items():
+        path = folder / f"{name}.csv"
+        if not path.is_file() or not path.stat().st_size:
+            continue
+        have = {tuple(r[c] for c in cols) for r in tables.get(name, [])}
+        old = [r for r in read_table(path) if tuple(r.get(c) for c in cols) not in have]
+        out[name] = sorted([*tables.get(name, []), *old], key=lambda r: tuple(str(r.get(c)) for c in cols))
+    kept = {(r["scenario"], r["controller"]) for r in out.get("strehl", [])}
+    out["not_run"] = [r for r in tables.get("not_run", []) if (r["scenario"], r["controller"]) not in kept]
+    return out
+
+
 def csv_text(rows: list[dict]) -> str:
     if not rows:
         return ""
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    columns = list(dict.fromkeys(c for r in rows for c in r))  # a kept row may predate a column: empty there
+    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
     w.writeheader()
     w.writerows(rows)
     return buf.getvalue()
@@ -246,10 +271,10 @@ def write_tables(tables: dict, out_dir, profile: str, command: str) -> list[Path
 def markdown_table(rows: list[dict]) -> str:
     if not rows:
         return "(no runs)"
-    cols = list(rows[0])
+    cols = list(dict.fromkeys(c for r in rows for c in r))
     fmt = lambda v: "—" if v is None else str(v)  # noqa: E731
     return "\n".join(["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-                     + ["| " + " | ".join(fmt(r[c]) for c in cols) + " |" for r in rows])
+                     + ["| " + " | ".join(fmt(r.get(c)) for c in cols) + " |" for r in rows])
 
 
 def _strehl(tables, scen, ctrl):
