@@ -185,8 +185,8 @@ def cmd_report(a):
     from_runs = a.what in ("tables", "figures", "realtime", "fig8", *report.FIGURES)  # drawn or tabled from runs
     if a.stored_only and not from_runs:
         raise AobenchError(f"--stored-only applies to tables, figures, realtime and fig8, not to {a.what}")
-    if a.keep_stale and not (a.what == "tables" and a.stored_only):
-        raise AobenchError("--keep-stale applies to tables with --stored-only only")
+    if a.keep_stale and not (a.what in ("tables", "realtime") and a.stored_only):
+        raise AobenchError("--keep-stale applies to tables and realtime with --stored-only only")
     if (a.controllers or a.skip) and a.what != "regress-runs":
         raise AobenchError(f"--controllers and --skip apply to regress-runs only, not to {a.what}")
     if from_runs:  # the output folder checked before hours of runs, not after
@@ -226,7 +226,8 @@ def cmd_report(a):
             path, missing = draw_fig8(a.profile, a.out, store, a.jobs, stored_only=a.stored_only)
         else:
             from suite.report.tables import markdown_table
-            rows, missing = make_realtime_table(a.profile, a.out, store, a.jobs, stored_only=a.stored_only)
+            rows, missing = make_realtime_table(a.profile, a.out, store, a.jobs, stored_only=a.stored_only,
+                                                keep_stale=a.keep_stale)
             print(markdown_table(rows))
             path = f"{a.out}/realtime.csv"
         if missing:
@@ -408,7 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--stored-only", action="store_true",
                     help="tables, figures: from the stored runs only, nothing runs; the rest listed as not run yet")
     sp.add_argument("--keep-stale", action="store_true",
-                    help="tables --stored-only: a row whose runs are not stored keeps the written table's row, "
+                    help="tables, realtime with --stored-only: a row whose runs are not stored keeps the written row, "
                          "made by the older code it names (report check lists it)")
     sp.set_defaults(func=cmd_report)
 

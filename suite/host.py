@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 import platform
 
-__all__ = ["host_facts", "widest_isa"]
+__all__ = ["ISA_LIMITS", "host_facts", "widest_isa"]
 
 #: the vector instruction sets, widest first, as /proc/cpuinfo names the flag that marks each
 _ISAS = (("avx512f", "avx512"), ("avx2", "avx2"), ("avx", "avx"), ("sse4_2", "sse4.2"))
@@ -30,12 +30,17 @@ def widest_isa() -> str:
     return next((name for flag, name in _ISAS if flag in flags), platform.machine())
 
 
+#: the variables that hold a library below the CPU's widest ISA: torch's own kernels, oneDNN
+#: (torch's convolutions), MKL (torch's BLAS), OpenBLAS (numpy's BLAS)
+ISA_LIMITS = ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "MKL_ENABLE_INSTRUCTIONS", "OPENBLAS_CORETYPE")
+
+
 def host_facts(threads: int) -> dict:
     """What a run's numbers may depend on beyond its key: the CPU, the widest vector ISA it
-    has and the one torch's kernels dispatch to (``ATEN_CPU_CAPABILITY`` lowers it), the
-    versions of torch and numpy, the threads."""
+    has and the one torch's kernels dispatch to, the variables of :data:`ISA_LIMITS` that hold
+    a library lower (lower-cased names, "" when unset), the torch and numpy versions, the threads."""
     import numpy as np
     import torch
     return {"cpu": _cpuinfo()[0], "isa": widest_isa(), "torch_isa": torch.backends.cpu.get_cpu_capability().lower(),
-            "aten_cpu_capability": os.environ.get("ATEN_CPU_CAPABILITY", ""), "torch": torch.__version__,
+            **{name.lower(): os.environ.get(name, "") for name in ISA_LIMITS}, "torch": torch.__version__,
             "numpy": np.__version__, "threads": threads}

@@ -73,9 +73,10 @@ def test_the_widest_isa_is_read_from_the_cpu_flags_and_torch_can_be_held_below_i
         monkeypatch.setattr(suite.host, "_cpuinfo", lambda flags=flags: ("a CPU", flags))
         assert widest_isa() == isa
     if widest_isa() in ("avx512", "avx2"):
-        out = subprocess.run([sys.executable, "-c", "from suite.host import host_facts; print(host_facts(1)['torch_isa'])"],
-                             env={**os.environ, "ATEN_CPU_CAPABILITY": "default"}, capture_output=True, text=True)
-        assert out.stdout.strip() == "default"
+        code = "from suite.host import host_facts; h = host_facts(1); print(h['torch_isa'], h['onednn_max_cpu_isa'])"
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             env={**os.environ, "ATEN_CPU_CAPABILITY": "default", "ONEDNN_MAX_CPU_ISA": "SSE41"})
+        assert out.stdout.split() == ["default", "SSE41"]
 
 
 def test_a_failed_run_leaves_nothing(tmp_path, monkeypatch):

@@ -25,7 +25,7 @@ import numpy as np
 from ..store import RunSpec, RunStore, realtime_frames, realtime_label
 from ..sweep import sweep
 from .plan import CONTROLLERS, seeds_for
-from .tables import code_versions, csv_text, first_loop, markdown_table
+from .tables import code_versions, csv_text, first_loop, markdown_table, with_written_rows
 
 __all__ = ["SCENARIOS", "SPEEDUPS", "BUDGET_FRAMES", "BUDGET_TOLERANCE", "realtime_specs", "fig8_specs",
            "make_realtime_table", "draw_fig8", "not_run_lines"]
@@ -113,9 +113,10 @@ def _strehl(runs) -> float | None:
 
 
 def make_realtime_table(profile: str, out_dir=None, store=None, jobs=None, progress=True,
-                        stored_only=False) -> tuple[list[dict], list[RunSpec]]:
+                        stored_only=False, keep_stale=False) -> tuple[list[dict], list[RunSpec]]:
     """Run what is missing (nothing with ``stored_only``), write ``<out_dir>/realtime.{csv,md}``;
-    the rows, and the runs left out (``stored_only``: not stored; the md lists them)."""
+    the rows, and the runs left out (``stored_only``: not stored; the md lists them).
+    ``keep_stale``: a row without stored runs keeps the row already written, under its code."""
     store = store or RunStore()
     specs = realtime_specs(profile)
     missing = []
@@ -159,9 +160,15 @@ def make_realtime_table(profile: str, out_dir=None, store=None, jobs=None, progr
                 "code_version": code_versions([*ideal, *measured, *pick("budget")])})
     out = Path(out_dir or f"results/tables/{profile}")
     out.mkdir(parents=True, exist_ok=True)
+    if keep_stale:
+        position = {(s, c): i for i, (s, c) in enumerate((s, c) for s in SCENARIOS for c in REALTIME_CONTROLLERS)}
+        rows = with_written_rows(rows, out / "realtime.csv", ("scenario", "controller"),
+                                 order=lambda r: position.get((r["scenario"], r["controller"]), len(position)))
+        kept = {(r["scenario"], r["controller"]) for r in rows}
+        missing = [sp for sp in missing if (sp.scenario, sp.controller) not in kept]
     (out / "realtime.csv").write_text(csv_text(rows))
-    command = f"aobench report realtime --profile {profile} --stored-only" if stored_only \
-        else f"make realtime PROFILE={profile}"
+    command = f"aobench report realtime --profile {profile} --stored-only" + " --keep-stale" * keep_stale \
+        if stored_only else f"make realtime PROFILE={profile}"
     (out / "realtime.md").write_text("\n".join([
         f"# Real-time mode, `{profile}` profile", "",
         f"Made by `{command}` from the run store. `strehl_realtime`: a step costs the ideal "

@@ -99,12 +99,38 @@ def _profile_section(folder: Path, profile: str) -> list[str]:
     made = [f"`{c}`" for c in dict.fromkeys(filter(None, (_made_by(folder, "summary.md"),
                                                            _made_by(folder, "realtime.md"))))]
     out += [f"Tables: `results/tables/{profile}/`, made by {' and '.join(made) or 'an unrecorded command'}.", ""]
+    out += _host_section(folder, profile)
     claims = _read(folder, "claims")
     if claims:
         out += [f"### The paper's claims and the suite's, at `{profile}`", "",
                 markdown_table([{"claim": c["claim"], "status": c["status"], "measured": c["detail"]}
                                 for c in claims]), ""]
     return out
+
+
+def _host_section(folder: Path, profile: str) -> list[str]:
+    """The same keys on two instruction sets (``isa_spread.csv``, ``python -m suite.tools.isa_spread``)
+    beside the seed-to-seed spread of the same rows."""
+    rows = _read(folder, "isa_spread")
+    if not rows:
+        return []
+    strehl = {(r["scenario"], r["controller"]): r for r in _read(folder, "strehl")}
+    table = []
+    for r in sorted(rows, key=_order):
+        s = strehl.get((r["scenario"], r["controller"]))
+        seeds = "—" if s is None or s["strehl_lo"] is None else f"{s['strehl_hi'] - s['strehl_lo']:.4f} ({s['seeds']} seeds)"
+        table.append({"scenario": r["scenario"], "controller": r["controller"], "seed": r["seed"],
+                      f"Strehl, torch {r['torch_isa_a']}": f"{r['strehl_a']:.6f}",
+                      f"Strehl, torch {r['torch_isa_b']}": f"{r['strehl_b']:.6f}",
+                      "difference": f"{r['delta']:+.1e}", "stable on both": str(r["stable_a"] and r["stable_b"]),
+                      "seed interval width": seeds, "code": "stale" if row_status(r) else r["code_version"]})
+    largest = max(abs(r["delta"]) for r in rows)
+    return [f"### One key on two instruction sets, `{profile}`", "",
+            "Each run computed twice on one host: torch at the machine's widest ISA, and in a child process "
+            "with `ATEN_CPU_CAPABILITY` holding torch to another, with its own calibration and tuning "
+            "(`python -m suite.tools.isa_spread`; the PETS kernel gives the same bits at every width). "
+            f"The largest difference is {largest:.1e}; the last column is the width of the row's 95 % interval "
+            "over seeds, for scale.", "", markdown_table(table), ""]
 
 
 def results_page(root="results/tables") -> str:

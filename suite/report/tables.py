@@ -31,7 +31,7 @@ import numpy as np
 from ..contrast import CONTRAST_BANDS
 from .statistics import mean_interval, paired_difference, verdict
 
-__all__ = ["CLASSICAL", "ROW_KEYS", "best_classical", "code_versions", "keep_stale_rows", "build_tables", "write_tables", "read_table", "csv_text", "markdown_table", "check_claims",
+__all__ = ["CLASSICAL", "ROW_KEYS", "best_classical", "code_versions", "keep_stale_rows", "with_written_rows", "build_tables", "write_tables", "read_table", "csv_text", "markdown_table", "check_claims",
            "integrator_episode_reward", "frames_to_pass", "frames_to_converge", "CLAIM_PAIRS"]
 
 TABLES = ("strehl", "paired", "differences", "learning", "latency", "contrast")
@@ -203,6 +203,17 @@ ROW_KEYS = {"strehl": ("scenario", "controller"), "learning": ("scenario", "cont
             "differences": ("scenario", "controller", "against"), "latency": ("controller", "device")}
 
 
+def with_written_rows(rows: list[dict], path, cols: tuple[str, ...], order=None) -> list[dict]:
+    """``rows`` and the rows of the table written at ``path`` that none of them replaces (matched
+    on ``cols``), sorted by ``order`` (default: those columns)."""
+    path = Path(path)
+    if not path.is_file() or not path.stat().st_size:
+        return list(rows)
+    have = {tuple(r[c] for c in cols) for r in rows}
+    old = [r for r in read_table(path) if tuple(r.get(c) for c in cols) not in have]
+    return sorted([*rows, *old], key=order or (lambda r: tuple(str(r.get(c)) for c in cols)))
+
+
 def keep_stale_rows(tables: dict, folder) -> dict:
     """``tables`` with, from the tables in ``folder``, every row whose runs are not there
     (scenario and controller, see :data:`ROW_KEYS`): a row made by older code stays, under
@@ -210,12 +221,7 @@ def keep_stale_rows(tables: dict, folder) -> dict:
     recomputed; the not-run rows it stands for leave ``not_run``."""
     folder, out = Path(folder), dict(tables)
     for name, cols in ROW_KEYS.items():
-        path = folder / f"{name}.csv"
-        if not path.is_file() or not path.stat().st_size:
-            continue
-        have = {tuple(r[c] for c in cols) for r in tables.get(name, [])}
-        old = [r for r in read_table(path) if tuple(r.get(c) for c in cols) not in have]
-        out[name] = sorted([*tables.get(name, []), *old], key=lambda r: tuple(str(r.get(c)) for c in cols))
+        out[name] = with_written_rows(tables.get(name, []), folder / f"{name}.csv", cols)
     kept = {(r["scenario"], r["controller"]) for r in out.get("strehl", [])}
     out["not_run"] = [r for r in tables.get("not_run", []) if (r["scenario"], r["controller"]) not in kept]
     return out

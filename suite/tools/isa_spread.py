@@ -3,14 +3,15 @@
 A run's key holds its threads, not its CPU; torch's kernels sum in an order that depends on
 the vector width they dispatch to. This computes each run twice on this machine: once as
 the store has it (the machine's widest ISA), once in a child process with
-``ATEN_CPU_CAPABILITY=<isa>`` (torch held to that ISA), its own store and cache (so its
+``ATEN_CPU_CAPABILITY``, ``ONEDNN_MAX_CPU_ISA`` and ``MKL_ENABLE_INSTRUCTIONS`` holding torch's
+kernels, its convolutions and its BLAS to that ISA (:func:`limits`), its own store and cache (so its
 calibration and tuning are its own too, as on another host) and no archive. It writes
 ``results/tables/<profile>/isa_spread.csv``: per run both Strehl values, their difference
 and stability, and the host facts of each (``suite/host.py``); ``docs/RESULTS.md`` shows it
 beside the seed-to-seed spread.
 
-The PETS CPU kernel is compiled for the machine (``-march=native``), so an ATEN setting does
-not change its vector width: a PETS row here measures torch's part only.
+The PETS CPU kernel is compiled for the machine (``-march=native``) and gives the same bits at
+every vector width (``tests/test_pets_kernel.py``), so a PETS row measures torch's part.
 
 Usage: ``python -m suite.tools.isa_spread --scenarios mag0 mag10 --controllers integrator lqg
 [--profile ci] [--seeds 0] [--isa avx2]``.
@@ -27,14 +28,21 @@ from suite.errors import AobenchError
 from suite.report.tables import csv_text, first_loop, read_table
 from suite.store import RunSpec, RunStore
 
-__all__ = ["isa_spread", "main"]
+__all__ = ["isa_spread", "limits", "main"]
 
 FIELDS = ("strehl_h", "stable")
 
 
+def limits(isa: str) -> dict[str, str]:
+    """The variables (:data:`suite.host.ISA_LIMITS`) that hold torch's kernels, oneDNN and MKL to
+    ``isa`` (``avx2``; OpenBLAS, numpy's, keeps its own setting: this workplace holds it at
+    Haswell, i.e. AVX2, on every host)."""
+    return {"ATEN_CPU_CAPABILITY": isa, "ONEDNN_MAX_CPU_ISA": isa.upper(), "MKL_ENABLE_INSTRUCTIONS": isa.upper()}
+
+
 def _other_isa_run(spec: RunSpec, isa: str, folder: Path) -> dict:
     """The summary of ``spec`` computed in a child process with torch held to ``isa``."""
-    env = {**os.environ, "ATEN_CPU_CAPABILITY": isa, "AOBENCH_ARCHIVE": "", "AOBENCH_CACHE": str(folder / "cache"),
+    env = {**os.environ, **limits(isa), "AOBENCH_ARCHIVE": "", "AOBENCH_CACHE": str(folder / "cache"),
            "AOBENCH_STORE": str(folder / "store")}
     cmd = [sys.executable, "-m", "suite", "run", spec.scenario, spec.controller, "--profile", spec.profile,
            "--seed", str(spec.seed), "--json"]
