@@ -70,3 +70,21 @@ def test_a_row_whose_runs_are_not_stored_keeps_the_written_row_under_its_old_cod
     assert text.splitlines()[0] == "scenario,controller,seeds,strehl_mean,code_version" and text.endswith(",pets,3,0.8486,\n")
     from suite.report.check import UNRECORDED, row_status
     assert row_status(merged["strehl"][1]) == UNRECORDED and row_status(merged["strehl"][0]) is None  # lqg: today's code
+
+
+def test_the_isa_spread_is_shown_beside_the_seed_interval(tmp_path):
+    from suite.report.tables import csv_text
+    from suite.version import code_version
+    folder = tmp_path / "tables" / "ci"
+    folder.mkdir(parents=True)
+    strehl = {"scenario": "mag10", "controller": "po4ao", "seeds": 3, "strehl_mean": 0.74, "strehl_lo": 0.731,
+              "strehl_hi": 0.7459, "interval": "rough (n < 5)", "code_version": code_version("po4ao")}
+    spread = {"scenario": "mag10", "controller": "po4ao", "seed": 1, "key": "k", "torch_isa_a": "avx512",
+              "strehl_a": 0.74, "torch_isa_b": "avx2", "strehl_b": 0.0012, "delta": -0.7388,
+              "residual_bits_equal": False, "residual_max_relative": 40.0, "stable_a": True, "stable_b": False,
+              "cpu": "a CPU", "code_version": code_version("po4ao")}
+    (folder / "strehl.csv").write_text(csv_text([strehl]))
+    (folder / "isa_spread.csv").write_text(csv_text([spread]))
+    page = results.results_page(tmp_path / "tables")
+    assert "### One key on two instruction sets, `ci`" in page and "The largest difference is 7.4e-01" in page
+    assert "| mag10 | po4ao | 1 | 0.740000 | 0.001200 | -7.4e-01 | differs, up to 40.0 relative | False | 0.0149 (3 seeds) |" in page

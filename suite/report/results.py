@@ -108,6 +108,11 @@ def _profile_section(folder: Path, profile: str) -> list[str]:
     return out
 
 
+def _true(value) -> bool:
+    """A boolean cell of a written table (``True`` / ``False``, read back as text)."""
+    return str(value) == "True"
+
+
 def _host_section(folder: Path, profile: str) -> list[str]:
     """The same keys on two instruction sets (``isa_spread.csv``, ``python -m suite.tools.isa_spread``)
     beside the seed-to-seed spread of the same rows."""
@@ -122,7 +127,10 @@ def _host_section(folder: Path, profile: str) -> list[str]:
         table.append({"scenario": r["scenario"], "controller": r["controller"], "seed": r["seed"],
                       f"Strehl, torch {r['torch_isa_a']}": f"{r['strehl_a']:.6f}",
                       f"Strehl, torch {r['torch_isa_b']}": f"{r['strehl_b']:.6f}",
-                      "difference": f"{r['delta']:+.1e}", "stable on both": str(r["stable_a"] and r["stable_b"]),
+                      "difference": f"{r['delta']:+.1e}",
+                      "per-frame residual": "same bits" if _true(r.get("residual_bits_equal"))
+                      else f"differs, up to {r.get('residual_max_relative')} relative",
+                      "stable on both": str(_true(r["stable_a"]) and _true(r["stable_b"])),
                       "seed interval width": seeds, "code": "stale" if row_status(r) else r["code_version"]})
     largest = max(abs(r["delta"]) for r in rows)
     return [f"### One key on two instruction sets, `{profile}`", "",

@@ -87,12 +87,16 @@ def demo(scenario: str, profile: str, out: str, seed: int = 0, device: str = "cp
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [1, 1.4]})
     _strehl_bars(ax0, {n: _seed_strehls(store, sp, results[n]) for n, sp in zip(results, (
         sp for sp in specs if sp.controller in results))}, f"{s.name}, {profile} profile")
+    floor = 1.0
     for n, r in results.items():
         start = r.summary["learning_frames"]
         rms = r.frames["residual_rms_m"]
         t = np.arange(rms.shape[1] - start) / s.plant.frame_rate_hz
-        ax1.plot(t, strehl_per_frame(rms[0, start:], s.plant.science_wavelength_m), lw=0.8, label=n)
+        strehl = strehl_per_frame(rms[0, start:], s.plant.science_wavelength_m)
+        ax1.plot(t, strehl, lw=0.8, label=n)
+        floor = min(floor, float(np.percentile(strehl[s.protocol.transient_frames:], 0.5)))
     ax1.axvline(s.protocol.transient_frames / s.plant.frame_rate_hz, color="grey", ls=":", lw=1)
+    ax1.set_ylim(max(0.0, floor - 0.05), 1.0)  # the evaluation frames fill the axis; the closing transient is cut
     ax1.set_xlabel("time since the loop closed (s); evaluation starts at the dotted line")
     ax1.set_ylabel(f"per-frame H-band Strehl (seed {seed})")
     ax1.legend(fontsize=8, ncol=2)

@@ -6,8 +6,9 @@ the store has it (the machine's widest ISA), once in a child process with
 ``ATEN_CPU_CAPABILITY``, ``ONEDNN_MAX_CPU_ISA`` and ``MKL_ENABLE_INSTRUCTIONS`` holding torch's
 kernels, its convolutions and its BLAS to that ISA (:func:`limits`), its own store and cache (so its
 calibration and tuning are its own too, as on another host) and no archive. It writes
-``results/tables/<profile>/isa_spread.csv``: per run both Strehl values, their difference
-and stability, and the host facts of each (``suite/host.py``); ``docs/RESULTS.md`` shows it
+``results/tables/<profile>/isa_spread.csv``: per run both Strehl values, their difference,
+whether the per-frame residuals are the same bits (and their largest relative difference),
+stability, and the host facts of each (``suite/host.py``); ``docs/RESULTS.md`` shows it
 beside the seed-to-seed spread.
 
 The PETS CPU kernel is compiled for the machine (``-march=native``) and gives the same bits at
@@ -23,6 +24,8 @@ import os
 from pathlib import Path
 import subprocess
 import sys
+
+import numpy as np
 
 from suite.errors import AobenchError
 from suite.report.tables import csv_text, first_loop, read_table
@@ -56,8 +59,11 @@ def isa_spread(specs: list[RunSpec], isa: str, folder: Path, store: RunStore) ->
     """Rows: each spec on this machine's ISA (through ``store``) and on ``isa`` (under ``folder``)."""
     rows = []
     for spec in specs:
-        native = store.get(spec, progress=False).summary
+        run = store.get(spec, progress=False)
+        native = run.summary
         other = _other_isa_run(spec, isa, folder)
+        with np.load(Path(other["run_folder"]) / "frames.npz") as z:
+            a_rms, b_rms = run.frames["residual_rms_m"], z["residual_rms_m"]
         if other["key"] != native["key"]:
             raise AobenchError(f"{spec.label()}: the child's key {other['key']} is not {native['key']}")
         a, b = first_loop(native["strehl_h"]), first_loop(other["strehl_h"])
@@ -65,10 +71,12 @@ def isa_spread(specs: list[RunSpec], isa: str, folder: Path, store: RunStore) ->
         rows.append({"scenario": spec.scenario, "controller": spec.controller, "seed": spec.seed, "key": spec.key(),
                      "torch_isa_a": host_a.get("torch_isa"), "strehl_a": round(a, 6),
                      "torch_isa_b": host_b.get("torch_isa"), "strehl_b": round(b, 6), "delta": round(b - a, 6),
+                     "residual_bits_equal": bool(np.array_equal(a_rms, b_rms)),
+                     "residual_max_relative": float(f"{np.max(np.abs(b_rms - a_rms) / np.abs(a_rms)):.3g}"),
                      "stable_a": bool(first_loop(native["stable"])), "stable_b": bool(first_loop(other["stable"])),
                      "cpu": host_a.get("cpu"), "code_version": native["code_version"]})
         print(f"{spec.label()}: {rows[-1]['torch_isa_a']} {a:.6f}, {rows[-1]['torch_isa_b']} {b:.6f}, "
-              f"difference {b - a:+.2e}", flush=True)
+              f"difference {b - a:+.2e}; per-frame residual bits equal: {rows[-1]['residual_bits_equal']}", flush=True)
     return rows
 
 
