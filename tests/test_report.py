@@ -375,3 +375,19 @@ def test_profiles_side_by_side_read_the_tables_in_the_papers_order(tmp_path, cap
     assert main(["report", "profiles"]) == 0  # the committed tables
     out = capsys.readouterr().out
     assert "| mag0 | integrator |" in out and "`paper` Strehl (seeds)" in out
+
+
+def test_the_strehl_tolerance_is_the_measured_spread_across_instruction_sets():
+    from suite.report.regress import STREHL_RESOLUTION, strehl_tolerances
+    rows = [{"controller": "lqg", "delta": 0.0}, {"controller": "po4ao", "delta": -3.7e-4},
+            {"controller": "po4ao", "delta": 1e-4}]
+    tol = strehl_tolerances(rows)
+    assert tol == {"lqg": STREHL_RESOLUTION, "po4ao": 3.7e-4, None: 3.7e-4}
+    ref = _tables()
+    new = copy.deepcopy(ref)
+    row = next(r for r in new["strehl"] if (r["scenario"], r["controller"]) == ("mag0", "lqg"))
+    ref_row = next(r for r in ref["strehl"] if (r["scenario"], r["controller"]) == ("mag0", "lqg"))
+    row["strehl_mean"] = ref_row["strehl_hi"] + 2 * STREHL_RESOLUTION  # past lqg's tolerance, inside po4ao's
+    verdicts = {r["what"]: r["verdict"] for r in compare(ref, new, tol)}
+    assert verdicts["Strehl mag0/lqg"] == "improved"
+    assert {r["what"]: r["verdict"] for r in compare(ref, new, {**tol, "lqg": 3.7e-4})}["Strehl mag0/lqg"] == "ok"

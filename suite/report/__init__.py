@@ -94,6 +94,8 @@ def regress(profile: str, reference_dir=None, store=None, jobs=None, progress=Tr
     """Re-run what the tables need, compare with the references: (passed, diff table, the
     regressed rows alone: what a log's last lines should show)."""
     reference = read_tables(reference_dir or f"results/reference/{profile}")
+    spread = Path(f"results/tables/{profile}/isa_spread.csv")  # the measured cross-host spread sets the tolerances
+    reference["isa_spread"] = read_table(spread) if spread.is_file() and spread.stat().st_size else []
     new = make_tables(profile, f"results/tables/{profile}-regress", store, jobs, progress,
                       command=f"make regress PROFILE={profile}", specs=regress_specs(profile), stand_ins=False)
     rows = compare(reference, new)

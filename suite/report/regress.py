@@ -1,7 +1,10 @@
 """Compare freshly built result tables with the committed references.
 
 A Strehl regresses when the new mean leaves the reference's 95 % interval (its mean, for
-one seed) widened by ``STREHL_TOLERANCE`` on each side; a band contrast when it moves by more than
+one seed) widened on each side by its controller's tolerance (:func:`strehl_tolerances`): the
+largest difference one key's Strehl was measured to take between two instruction sets
+(``isa_spread.csv``, ``python -m suite.tools.isa_spread``), never below the tables' rounding
+(``STREHL_RESOLUTION``), the largest of any controller for one not measured; a band contrast when it moves by more than
 ``CONTRAST_TOLERANCE_DEX`` in log10; a claim when it held in the reference and fails
 now. A claim that fails in the reference too is reported ("does not reproduce"), not
 counted. A run missing from the new tables is a regression; latency is machine-bound
@@ -12,9 +15,22 @@ import math
 
 from ..contrast import CONTRAST_BANDS
 
-__all__ = ["compare", "format_diff", "STREHL_TOLERANCE", "CONTRAST_TOLERANCE_DEX"]
+__all__ = ["compare", "format_diff", "strehl_tolerances", "STREHL_RESOLUTION", "CONTRAST_TOLERANCE_DEX"]
 
-STREHL_TOLERANCE = 0.01
+#: the Strehl tables' rounding (4 decimals): no tolerance is below it
+STREHL_RESOLUTION = 1e-4
+
+
+def strehl_tolerances(spread_rows: list[dict]) -> dict[str | None, float]:
+    """{controller: tolerance, None: the tolerance of a controller not measured} from the rows
+    of ``isa_spread.csv``: the largest |Strehl difference| of each controller's runs between the
+    two instruction sets, at least :data:`STREHL_RESOLUTION`; with no rows, 0.01 for every one."""
+    if not spread_rows:
+        return {None: 0.01}
+    out = {}
+    for r in spread_rows:
+        out[r["controller"]] = max(out.get(r["controller"], STREHL_RESOLUTION), abs(float(r["delta"])))
+    return {**out, None: max(out.values())}
 CONTRAST_TOLERANCE_DEX = 0.3
 
 
@@ -22,9 +38,11 @@ def _by_key(rows, *keys):
     return {tuple(r[k] for k in keys): r for r in rows}
 
 
-def compare(reference: dict, new: dict) -> list[dict]:
+def compare(reference: dict, new: dict, tolerances: dict | None = None) -> list[dict]:
     """Rows {what, reference, new, verdict} for every compared number; verdict is
-    'ok', 'REGRESSED', 'improved' (past the interval the good way) or 'not reproduced'."""
+    'ok', 'REGRESSED', 'improved' (past the interval the good way) or 'not reproduced'.
+    ``tolerances``: :func:`strehl_tolerances` (default: of ``reference["isa_spread"]``)."""
+    tolerances = tolerances or strehl_tolerances(reference.get("isa_spread", []))
     out = []
     ref_s, new_s = _by_key(reference["strehl"], "scenario", "controller"), _by_key(new["strehl"], "scenario", "controller")
     for key, r in sorted(ref_s.items()):
@@ -33,8 +51,9 @@ def compare(reference: dict, new: dict) -> list[dict]:
         if n is None:
             out.append({"what": what, "reference": r["strehl_mean"], "new": None, "verdict": "REGRESSED (missing)"})
             continue
-        lo = (r["strehl_mean"] if r["strehl_lo"] is None else r["strehl_lo"]) - STREHL_TOLERANCE  # one seed: no interval
-        hi = (r["strehl_mean"] if r["strehl_hi"] is None else r["strehl_hi"]) + STREHL_TOLERANCE
+        tol = tolerances.get(key[1], tolerances[None])
+        lo = (r["strehl_mean"] if r["strehl_lo"] is None else r["strehl_lo"]) - tol  # one seed: no interval
+        hi = (r["strehl_mean"] if r["strehl_hi"] is None else r["strehl_hi"]) + tol
         verdict = "ok" if lo <= n["strehl_mean"] <= hi else ("improved" if n["strehl_mean"] > hi else "REGRESSED")
         out.append({"what": what, "reference": f"{r['strehl_mean']} [{r['strehl_lo']}, {r['strehl_hi']}]",
                     "new": f"{n['strehl_mean']} [{n['strehl_lo']}, {n['strehl_hi']}]", "verdict": verdict})
