@@ -379,8 +379,10 @@ def test_profiles_side_by_side_read_the_tables_in_the_papers_order(tmp_path, cap
 
 def test_the_strehl_tolerance_is_the_measured_spread_across_instruction_sets():
     from suite.report.regress import STREHL_RESOLUTION, strehl_tolerances
-    rows = [{"controller": "lqg", "delta": 0.0}, {"controller": "po4ao", "delta": -3.7e-4},
-            {"controller": "po4ao", "delta": 1e-4}]
+    both = {"stable_a": True, "stable_b": True}
+    rows = [{"controller": "lqg", "delta": 0.0, **both}, {"controller": "po4ao", "delta": -3.7e-4, **both},
+            {"controller": "po4ao", "delta": 1e-4, **both},
+            {"controller": "po4ao", "delta": 0.72, "stable_a": False, "stable_b": True}]  # a flip: no tolerance
     tol = strehl_tolerances(rows)
     assert tol == {"lqg": STREHL_RESOLUTION, "po4ao": 3.7e-4, None: 3.7e-4}
     ref = _tables()

@@ -86,5 +86,7 @@ def test_the_isa_spread_is_shown_beside_the_seed_interval(tmp_path):
     (folder / "strehl.csv").write_text(csv_text([strehl]))
     (folder / "isa_spread.csv").write_text(csv_text([spread]))
     page = results.results_page(tmp_path / "tables")
-    assert "### One key on two instruction sets, `ci`" in page and "The largest difference is 7.4e-01" in page
+    assert "### One key on two instruction sets, `ci`" in page
+    assert "the largest Strehl difference is 0.0e+00" in page  # the runaway is a flip, not a spread
+    assert "**po4ao at mag10, seed 1, is stable on one instruction set and runs away on the other (avx2)**" in page
     assert "| mag10 | po4ao | 1 | 0.740000 | 0.001200 | -7.4e-01 | differs, up to 40.0 relative | False | 0.0149 (3 seeds) |" in page

@@ -24,12 +24,16 @@ STREHL_RESOLUTION = 1e-4
 def strehl_tolerances(spread_rows: list[dict]) -> dict[str | None, float]:
     """{controller: tolerance, None: the tolerance of a controller not measured} from the rows
     of ``isa_spread.csv``: the largest |Strehl difference| of each controller's runs between the
-    two instruction sets, at least :data:`STREHL_RESOLUTION`; with no rows, 0.01 for every one."""
+    two instruction sets among the runs stable on both, at least :data:`STREHL_RESOLUTION`; with
+    no rows, 0.01 for every one. A run stable on one ISA and not on the other is a finding
+    (docs/RESULTS.md names it), not a tolerance."""
     if not spread_rows:
         return {None: 0.01}
     out = {}
     for r in spread_rows:
-        out[r["controller"]] = max(out.get(r["controller"], STREHL_RESOLUTION), abs(float(r["delta"])))
+        out.setdefault(r["controller"], STREHL_RESOLUTION)
+        if str(r["stable_a"]) == str(r["stable_b"]) == "True":  # a loop stable on one ISA only is no spread: a flip
+            out[r["controller"]] = max(out[r["controller"]], abs(float(r["delta"])))
     return {**out, None: max(out.values())}
 CONTRAST_TOLERANCE_DEX = 0.3
 

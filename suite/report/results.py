@@ -89,7 +89,8 @@ def _profile_section(folder: Path, profile: str) -> list[str]:
             "− integrator": _difference(diffs, *key, "integrator"),
             "− best classical": _difference(diffs, *key, "best classical"),
             "step p50 / p99, ms": "—" if lat is None else f"{lat['latency_ms_p50']:.3g} / {lat['latency_ms_p99']:.3g}",
-            "Strehl at real speed": "—" if rt is None or rt["strehl_realtime"] is None else f"{rt['strehl_realtime']:.4f}",
+            "Strehl at real speed": "—" if rt is None or rt["strehl_realtime"] is None
+            else f"{rt['strehl_realtime']:.4f}" + (" (stale)" if row_status(rt) else ""),
             "code": "stale" if key in stale else r.get("code_version")})
     intervals = sorted({str(r["interval"]) for r in strehl})
     out += [markdown_table(rows), "",
@@ -132,13 +133,25 @@ def _host_section(folder: Path, profile: str) -> list[str]:
                       else f"differs, up to {r.get('residual_max_relative')} relative",
                       "stable on both": str(_true(r["stable_a"]) and _true(r["stable_b"])),
                       "seed interval width": seeds, "code": "stale" if row_status(r) else r["code_version"]})
-    largest = max(abs(r["delta"]) for r in rows)
-    return [f"### One key on two instruction sets, `{profile}`", "",
-            "Each run computed twice on one host: torch at the machine's widest ISA, and in a child process "
-            "with `ATEN_CPU_CAPABILITY` holding torch to another, with its own calibration and tuning "
-            "(`python -m suite.tools.isa_spread`; the PETS kernel gives the same bits at every width). "
-            f"The largest difference is {largest:.1e}; the last column is the width of the row's 95 % interval "
-            "over seeds, for scale.", "", markdown_table(table), ""]
+    both = [r for r in rows if _true(r["stable_a"]) and _true(r["stable_b"])]
+    flips = [r for r in rows if _true(r["stable_a"]) != _true(r["stable_b"])]
+    largest = max((abs(r["delta"]) for r in both), default=0.0)
+    out = [f"### One key on two instruction sets, `{profile}`", "",
+           "Each run computed twice on one host: torch at the machine's widest ISA, and in a child process "
+           "with `ATEN_CPU_CAPABILITY`, `ONEDNN_MAX_CPU_ISA` and `MKL_ENABLE_INSTRUCTIONS` holding torch's "
+           "kernels, convolutions and BLAS to another, with its own calibration and tuning "
+           "(`python -m suite.tools.isa_spread`; the PETS kernel gives the same bits at every width). "
+           f"Among the runs stable on both, the largest Strehl difference is {largest:.1e} "
+           "(`make regress` widens each controller's reference interval by its own); the column "
+           "before the code is the width of the row's 95 % interval over seeds, for scale.", "",
+           markdown_table(table), ""]
+    for r in flips:
+        lost = r["torch_isa_a"] if not _true(r["stable_a"]) else r["torch_isa_b"]
+        out += [f"**{r['controller']} at {r['scenario']}, seed {r['seed']}, is stable on one instruction set and "
+                f"runs away on the other ({lost})**: the same key, the same code; rounding alone moves this "
+                "loop across its stability margin, so its row's mean and the claims that read it hold on "
+                "some hosts and not on others.", ""]
+    return out
 
 
 def results_page(root="results/tables") -> str:

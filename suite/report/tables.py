@@ -218,11 +218,13 @@ def keep_stale_rows(tables: dict, folder) -> dict:
     """``tables`` with, from the tables in ``folder``, every row whose runs are not there
     (scenario and controller, see :data:`ROW_KEYS`): a row made by older code stays, under
     the ``code_version`` it names (``aobench report check`` lists it), until its runs are
-    recomputed; the not-run rows it stands for leave ``not_run``."""
+    recomputed; the not-run rows it stands for leave ``not_run`` (a row with some of its seeds
+    run keeps the rest listed there)."""
     folder, out = Path(folder), dict(tables)
     for name, cols in ROW_KEYS.items():
         out[name] = with_written_rows(tables.get(name, []), folder / f"{name}.csv", cols)
-    kept = {(r["scenario"], r["controller"]) for r in out.get("strehl", [])}
+    fresh = {(r["scenario"], r["controller"]) for r in tables.get("strehl", [])}
+    kept = {(r["scenario"], r["controller"]) for r in out.get("strehl", [])} - fresh  # the rows taken as written
     out["not_run"] = [r for r in tables.get("not_run", []) if (r["scenario"], r["controller"]) not in kept]
     return out
 
