@@ -135,7 +135,7 @@ def make_realtime_table(profile: str, out_dir=None, store=None, jobs=None, progr
             ideal = pick("ideal")
             measured = [r for r in (_measured(sp, have, dt) for sp in specs["measured"]
                                     if sp.scenario == s and sp.controller == c) if r is not None]
-            if not ideal:
+            if not ideal or keep_stale and not measured:  # keep_stale: the written row stays until its runs exist
                 continue
             ideal0 = first_loop(ideal[0].summary["strehl_h"])  # seed 0, as the budget runs
             grid = [(r.summary["realtime_latency_ms"], first_loop(r.summary["strehl_h"]))
